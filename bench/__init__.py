@@ -1,0 +1,1 @@
+"""Benchmarks: latency, accuracy / confidence metrics, robot-following simulation."""

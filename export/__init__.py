@@ -1,0 +1,1 @@
+"""Export side (PyTorch): the Part-HOE model, checkpoint loading, ONNX export, training."""

@@ -1,0 +1,121 @@
+"""Data types shared by every stage of the runtime, so each stage speaks the same words.
+
+Conventions used throughout:
+- images are OpenCV BGR uint8 arrays of shape (H, W, 3);
+- boxes are float32 pixel coordinates ``x1, y1, x2, y2`` in the frame;
+- angles are degrees in [0, 360), MEBOW convention: 0 = the person faces away from the camera,
+  90 = faces image-left, 180 = faces the camera, 270 = faces image-right (counter-clockwise seen
+  from above).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame of a source."""
+
+    image: np.ndarray  # (H, W, 3) BGR uint8
+    index: int  # 0-based position in the source
+    time_s: float  # timestamp in seconds from the start of the source
+
+
+@dataclass
+class Detections:
+    """Person boxes of one frame, highest score first."""
+
+    boxes: np.ndarray  # (N, 4) float32 x1, y1, x2, y2
+    scores: np.ndarray  # (N,) float32
+
+    def __post_init__(self) -> None:
+        self.boxes = np.asarray(self.boxes, dtype=np.float32).reshape(-1, 4)
+        self.scores = np.asarray(self.scores, dtype=np.float32).reshape(-1)
+        if len(self.boxes) != len(self.scores):
+            raise ValueError(f"{len(self.boxes)} boxes but {len(self.scores)} scores")
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    @classmethod
+    def empty(cls) -> "Detections":
+        return cls(np.zeros((0, 4), np.float32), np.zeros((0,), np.float32))
+
+    @classmethod
+    def from_array(cls, dets: np.ndarray) -> "Detections":
+        """From an (N, 5) array ``x1, y1, x2, y2, score`` (the detector's output)."""
+        dets = np.asarray(dets, dtype=np.float32).reshape(-1, 5)
+        return cls(dets[:, :4], dets[:, 4])
+
+
+@dataclass
+class Track:
+    """A person followed across frames. ``id`` is never reused within a stream."""
+
+    id: int
+    box: np.ndarray  # (4,) float32 x1, y1, x2, y2: the matched detection, or the prediction when coasting
+    score: float  # detector score of the last matched detection
+    age: int = 1  # frames since birth
+    hits: int = 1  # frames with a matched detection
+    misses: int = 0  # consecutive frames without a matched detection (0 = matched this frame)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The HOE model's answer for one crop."""
+
+    deg: float  # official value: 5 * argmax (bin lower edge as in the official code)
+    deg_continuous: float  # circular mean of the probabilities around the peak, in [0, 360)
+    confidence: float  # the model's confidence in (0, 1)
+    probs: np.ndarray | None = None  # (72,) softmax probabilities, when kept
+
+
+@dataclass
+class PersonResult:
+    """Everything the runtime reports for one person in one frame (one entry of the JSON line)."""
+
+    id: int
+    box: tuple[float, float, float, float]
+    score: float
+    cut_by_edge: bool
+    deg: float | None = None
+    deg_continuous: float | None = None
+    confidence: float | None = None
+    gated_deg: float | None = None
+    smoothed_deg: float | None = None
+    flags: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        def r(v: float | None, nd: int = 2) -> float | None:
+            return None if v is None else round(float(v), nd)
+
+        return {
+            "id": int(self.id),
+            "box": [round(float(v), 1) for v in self.box],
+            "score": r(self.score, 3),
+            "cut_by_edge": bool(self.cut_by_edge),
+            "deg": r(self.deg),
+            "deg_continuous": r(self.deg_continuous),
+            "confidence": r(self.confidence, 4),
+            "gated_deg": r(self.gated_deg),
+            "smoothed_deg": r(self.smoothed_deg),
+            "flags": list(self.flags),
+        }
+
+
+@dataclass
+class FrameResult:
+    """One output record: a frame and the persons in it (an empty list is valid)."""
+
+    frame: int
+    time_s: float
+    persons: list[PersonResult] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {
+            "frame": int(self.frame),
+            "time_s": round(float(self.time_s), 4),
+            "persons": [p.to_json() for p in self.persons],
+        }
