@@ -1,0 +1,458 @@
+"""Orientation accuracy and confidence quality of a Part-HOE ONNX model on MEBOW / COCO-WholeBody data.
+
+Library (no model needed):
+- ``orientation_metrics``: MAE and Acc-5/15/22.5/30/45 exactly as the reference's ``comp_deg_error``
+  (spec §6): per-sample error |pred - gt| wrapped to at most 180 degrees, inclusive thresholds, plain means.
+- ``max_recall_at_full_precision`` and ``precision_recall_curve``: how well a score (the model's confidence,
+  or the max probability that MEBOW-style models offer) separates reliable predictions (error <= tol) from
+  unreliable ones, the analysis of the paper's Fig. 4 that the released code does not contain (spec §6).
+
+Command (``python -m bench.accuracy --help``): GT-box crops exactly as the reference test time (spec §3),
+the HOE ONNX model in batches, a metrics table (the paper's Table I columns plus 22.5 and 45), max recall at
+100 % precision for both scores and both decoded angles, a JSON report and a PNG of the PR curves.
+
+Angles compared (both reported):
+- ``official``: 5 * argmax against the 5-degree-floored GT, 5 * (int(gt) // 5), as the reference does, so
+  these numbers are the ones to compare with the paper;
+- ``continuous``: the estimator's circular-mean angle against the unquantised GT angle.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from runtime.errors import HoeError
+
+ACC_THRESHOLDS_DEG = (5.0, 15.0, 22.5, 30.0, 45.0)
+RELIABLE_TOL_DEG = 20.0  # the paper: "samples with an orientation error bigger than 20 deg are unreliable"
+# Errors from float arithmetic (e.g. 10.1 - 5.1) may land a hair above an exact threshold; the reference's
+# errors are integers, so this tolerance only keeps inclusive thresholds inclusive for continuous angles.
+_EPS_DEG = 1e-9
+_CURVE_POINTS_IN_REPORT = 200
+
+
+def _acc_key(threshold_deg: float) -> str:
+    """5 -> 'acc_5', 22.5 -> 'acc_22_5' (the names of the metrics dict)."""
+    text = f"{threshold_deg:g}".replace(".", "_")
+    return f"acc_{text}"
+
+
+def angular_error_deg(pred_deg, gt_deg) -> np.ndarray:
+    """Absolute angular difference in degrees, wrapped to [0, 180] (``min(d, 360 - d)`` after mod 360)."""
+    pred = np.asarray(pred_deg, dtype=np.float64).reshape(-1)
+    gt = np.asarray(gt_deg, dtype=np.float64).reshape(-1)
+    if pred.shape != gt.shape:
+        raise ValueError(f"{pred.size} predictions but {gt.size} ground-truth angles")
+    if not (np.isfinite(pred).all() and np.isfinite(gt).all()):
+        raise ValueError("angles must be finite")
+    d = np.abs(pred - gt) % 360.0
+    return np.minimum(d, 360.0 - d)
+
+
+def orientation_metrics(pred_deg, gt_deg) -> dict:
+    """The reference's orientation metrics (spec §6) for paired predicted and GT angles in degrees.
+
+    Returns ``{"n", "mae", "acc_5", "acc_15", "acc_22_5", "acc_30", "acc_45"}``: MAE in degrees and the
+    accuracies as fractions of n, each counting errors <= the threshold (inclusive). With n == 0 every
+    value except n is None (there is nothing to average).
+    """
+    err = angular_error_deg(pred_deg, gt_deg)
+    n = int(err.size)
+    out: dict = {"n": n, "mae": float(err.mean()) if n else None}
+    for t in ACC_THRESHOLDS_DEG:
+        out[_acc_key(t)] = float(np.mean(err <= t + _EPS_DEG)) if n else None
+    return out
+
+
+def _check_scores(scores, errors_deg) -> tuple[np.ndarray, np.ndarray]:
+    s = np.asarray(scores, dtype=np.float64).reshape(-1)
+    e = np.asarray(errors_deg, dtype=np.float64).reshape(-1)
+    if s.shape != e.shape:
+        raise ValueError(f"{s.size} scores but {e.size} errors")
+    if not (np.isfinite(s).all() and np.isfinite(e).all()):
+        raise ValueError("scores and errors must be finite")
+    return s, e
+
+
+def max_recall_at_full_precision(scores, errors_deg, tol_deg: float = RELIABLE_TOL_DEG) -> float:
+    """Largest recall a score threshold reaches while every retained sample is reliable (precision 1).
+
+    A sample is reliable when its error <= ``tol_deg``. Samples are taken in order of decreasing score,
+    a whole group of equal scores at a time (a threshold cannot split a tie), and the walk stops before
+    the first group holding an unreliable sample. The result is the reliable samples taken over all
+    reliable samples. Edge cases: no reliable sample (or no sample) -> 0.0; all reliable -> 1.0.
+    """
+    s, e = _check_scores(scores, errors_deg)
+    reliable = e <= tol_deg + _EPS_DEG
+    n_reliable = int(reliable.sum())
+    if n_reliable == 0:
+        return 0.0
+    # the lowest score of any unreliable sample: every sample scoring strictly above it can be kept
+    if reliable.all():
+        return 1.0
+    worst_bad = s[~reliable].max()
+    kept = int((reliable & (s > worst_bad)).sum())
+    return kept / n_reliable
+
+
+@dataclass
+class PRCurve:
+    """Precision / recall of "score >= threshold" for every distinct score, thresholds descending.
+
+    precision[i] = reliable kept / kept, recall[i] = reliable kept / all reliable (0 when there is no
+    reliable sample), where kept = samples with score >= thresholds[i].
+    """
+
+    thresholds: np.ndarray  # (K,) float64, distinct scores, descending
+    precision: np.ndarray  # (K,)
+    recall: np.ndarray  # (K,)
+    n_reliable: int
+    n: int
+
+    def to_json(self, max_points: int = _CURVE_POINTS_IN_REPORT) -> dict:
+        """The curve with at most ``max_points`` points (evenly spaced indices, ends kept) for a report."""
+        k = len(self.thresholds)
+        idx = np.arange(k) if k <= max_points else np.unique(np.linspace(0, k - 1, max_points).round().astype(int))
+        return {
+            "n": self.n,
+            "n_reliable": self.n_reliable,
+            "thresholds": [round(float(v), 6) for v in self.thresholds[idx]],
+            "precision": [round(float(v), 6) for v in self.precision[idx]],
+            "recall": [round(float(v), 6) for v in self.recall[idx]],
+        }
+
+
+def precision_recall_curve(scores, errors_deg, tol_deg: float = RELIABLE_TOL_DEG) -> PRCurve:
+    """Precision-recall points of a score as a detector of reliable predictions (error <= tol_deg)."""
+    s, e = _check_scores(scores, errors_deg)
+    reliable = e <= tol_deg + _EPS_DEG
+    n_reliable = int(reliable.sum())
+    if s.size == 0:
+        empty = np.zeros((0,), np.float64)
+        return PRCurve(empty, empty.copy(), empty.copy(), 0, 0)
+    order = np.argsort(-s, kind="stable")
+    s_sorted = s[order]
+    good_cum = np.cumsum(reliable[order])
+    # the last index of each group of equal scores is where a threshold at that score ends
+    group_end = np.flatnonzero(np.r_[s_sorted[1:] != s_sorted[:-1], True])
+    kept = group_end + 1
+    good = good_cum[group_end]
+    precision = good / kept
+    recall = good / n_reliable if n_reliable else np.zeros_like(precision, dtype=np.float64)
+    return PRCurve(s_sorted[group_end], precision.astype(np.float64), recall.astype(np.float64), n_reliable,
+                   int(s.size))
+
+
+# --------------------------------------------------------------------------------------------------
+# Running a model over an annotated dataset
+# --------------------------------------------------------------------------------------------------
+
+PROTOCOLS = ("full", "lower-body", "reference")
+
+
+@dataclass
+class Predictions:
+    """One row per evaluated sample, in annotation order."""
+
+    keys: list[str]
+    gt_deg: np.ndarray  # (N,) float64, the annotation's angle
+    deg: np.ndarray  # (N,) official 5 * argmax
+    deg_continuous: np.ndarray  # (N,) circular-mean angle
+    confidence: np.ndarray  # (N,) the model's confidence
+    max_prob: np.ndarray  # (N,) max of the 72 probabilities (the MEBOW-style baseline score)
+    lower_body: np.ndarray  # (N,) bool, the sample was evaluated on the lower-body crop
+
+
+class Progress:
+    """A one-line progress bar on stderr (redrawn at most every 0.2 s; a final line on ``close``)."""
+
+    def __init__(self, total: int, label: str = "evaluating", stream=None, width: int = 30):
+        self.total, self.label, self.width = total, label, width
+        self.stream = stream if stream is not None else sys.stderr
+        self.done = 0
+        self._start = time.perf_counter()
+        self._last_draw = -1.0
+
+    def update(self, n: int) -> None:
+        self.done += n
+        now = time.perf_counter()
+        if now - self._last_draw >= 0.2 or self.done >= self.total:
+            self._draw(now)
+
+    def _draw(self, now: float) -> None:
+        self._last_draw = now
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(round(frac * self.width))
+        rate = self.done / max(now - self._start, 1e-9)
+        self.stream.write(f"\r{self.label} [{bar:<{self.width}}] {self.done}/{self.total} "
+                          f"({100 * frac:5.1f}%, {rate:6.1f} crops/s)")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self._draw(time.perf_counter())
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """BGR uint8 as the reference reads it (EXIF orientation ignored, spec §3 step 1)."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+    if image is None:
+        raise HoeError(f"cannot read image {path}: check that --images points at the folder holding it")
+    return image
+
+
+def predict_samples(estimator, samples, protocol: str = "reference", batch_size: int = 32,
+                    show_progress: bool = True) -> tuple[Predictions, int]:
+    """Crop every sample as the reference (GT box; spec §3) under ``protocol`` and run the model.
+
+    Each image is read once for all of its samples. Returns the predictions and the number of samples
+    skipped (the lower-body protocol skips samples not eligible for the lower-body crop).
+    """
+    from export.annotations import sample_center_scale
+    from runtime.crop import warp_crops
+    from runtime.estimator import decode_orientation
+
+    if protocol not in PROTOCOLS:
+        raise HoeError(f"unknown protocol {protocol!r}: use one of {', '.join(PROTOCOLS)}")
+    if batch_size < 1:
+        raise HoeError(f"--batch-size must be at least 1, got {batch_size}")
+    normalizer = estimator.normalizer()
+
+    # (sample, center, scale, is_lower_body) per evaluated sample, grouped by image in first-seen order
+    by_image: dict[str, list] = {}
+    skipped = 0
+    for s in samples:
+        cs = sample_center_scale(s, protocol)
+        if cs is None:
+            skipped += 1
+            continue
+        center, scale, is_lower = cs
+        by_image.setdefault(str(s.image_path), []).append((s, center, scale, bool(is_lower)))
+    total = sum(len(v) for v in by_image.values())
+
+    keys: list[str] = []
+    gt, lower = [], []
+    probs_parts, conf_parts = [], []
+    pending: list[np.ndarray] = []  # uint8 crops not yet run
+    progress = Progress(total) if show_progress and total else None
+
+    def run_pending(final: bool) -> None:
+        """Run the pending crops in full batches (all of them when ``final``), keep the remainder."""
+        if not pending:
+            return
+        crops = np.concatenate(pending, axis=0)
+        pending.clear()
+        n_run = len(crops) if final else (len(crops) // batch_size) * batch_size
+        for i in range(0, n_run, batch_size):
+            out = estimator.infer(normalizer(crops[i:min(i + batch_size, n_run)]))
+            probs_parts.append(np.asarray(out.orientation, dtype=np.float32).reshape(-1, 72))
+            conf_parts.append(np.asarray(out.confidence, dtype=np.float32).reshape(-1))
+            if progress is not None:
+                progress.update(len(probs_parts[-1]))
+        if n_run < len(crops):
+            pending.append(crops[n_run:])
+
+    for path, rows in by_image.items():
+        image = read_image(path)
+        crops, _ = warp_crops(image, [r[1] for r in rows], [r[2] for r in rows])
+        pending.append(crops)
+        for s, _c, _sc, is_lower in rows:
+            keys.append(s.key)
+            gt.append(float(s.deg))
+            lower.append(is_lower)
+        if sum(len(c) for c in pending) >= batch_size:
+            run_pending(final=False)
+    run_pending(final=True)
+    if progress is not None:
+        progress.close()
+
+    probs = np.concatenate(probs_parts, axis=0) if probs_parts else np.zeros((0, 72), np.float32)
+    conf = np.concatenate(conf_parts, axis=0) if conf_parts else np.zeros((0,), np.float32)
+    if len(probs):
+        deg, deg_c = decode_orientation(probs)
+    else:
+        deg, deg_c = np.zeros((0,)), np.zeros((0,))
+    preds = Predictions(keys=keys, gt_deg=np.asarray(gt, np.float64),
+                        deg=np.asarray(deg, np.float64).reshape(-1),
+                        deg_continuous=np.asarray(deg_c, np.float64).reshape(-1),
+                        confidence=conf.astype(np.float64), max_prob=probs.max(axis=1).astype(np.float64)
+                        if len(probs) else np.zeros((0,)), lower_body=np.asarray(lower, bool))
+    return preds, skipped
+
+
+def official_gt_deg(gt_deg) -> np.ndarray:
+    """The reference's GT as an angle: label bin int(deg) // 5, times 5 (spec §4.1)."""
+    gt = np.asarray(gt_deg, dtype=np.float64) % 360.0
+    return np.floor(gt / 5.0) * 5.0
+
+
+def angle_errors(preds: Predictions) -> dict[str, np.ndarray]:
+    """Per-sample errors of the two decoded angles: official (both quantised) and continuous."""
+    return {
+        "official": angular_error_deg(preds.deg, official_gt_deg(preds.gt_deg)),
+        "continuous": angular_error_deg(preds.deg_continuous, preds.gt_deg),
+    }
+
+
+def build_report(preds: Predictions, tol_deg: float = RELIABLE_TOL_DEG) -> dict:
+    """Metrics per decoded angle and crop subset, and the confidence-quality analysis, as a JSON dict."""
+    official_gt = official_gt_deg(preds.gt_deg)
+    subsets = {"all": np.ones(len(preds.keys), bool), "lower_body": preds.lower_body,
+               "full_body": ~preds.lower_body}
+    metrics: dict = {"official": {}, "continuous": {}}
+    for name, mask in subsets.items():
+        metrics["official"][name] = orientation_metrics(preds.deg[mask], official_gt[mask])
+        metrics["continuous"][name] = orientation_metrics(preds.deg_continuous[mask], preds.gt_deg[mask])
+    errors = angle_errors(preds)
+    scores = {"confidence": preds.confidence, "max_prob": preds.max_prob}
+    recall = {a: {s: max_recall_at_full_precision(v, errors[a], tol_deg) for s, v in scores.items()}
+              for a in errors}
+    curves = {a: {s: precision_recall_curve(v, errors[a], tol_deg).to_json() for s, v in scores.items()}
+              for a in errors}
+    return {"metrics": metrics, "tol_deg": tol_deg, "max_recall_at_full_precision": recall, "pr_curves": curves}
+
+
+def _pct(v) -> str:
+    return "   -  " if v is None else f"{100 * v:5.1f}%"
+
+
+def format_table(report: dict) -> str:
+    """The printed summary: Table I columns (plus 22.5 and 45) and the max recall at 100 % precision."""
+    lines = [f"{'angle':<11}{'subset':<11}{'n':>6}  {'Acc-5':>7}{'Acc-15':>7}{'Acc-22.5':>9}{'Acc-30':>7}"
+             f"{'Acc-45':>7}{'MAE':>7}"]
+    for angle, per_subset in report["metrics"].items():
+        for subset, m in per_subset.items():
+            if m["n"] == 0:
+                continue
+            lines.append(f"{angle:<11}{subset:<11}{m['n']:>6}  {_pct(m['acc_5']):>7}{_pct(m['acc_15']):>7}"
+                         f"{_pct(m['acc_22_5']):>9}{_pct(m['acc_30']):>7}{_pct(m['acc_45']):>7}"
+                         f"{m['mae']:>7.1f}")
+    lines.append("")
+    lines.append(f"max recall at 100% precision (reliable = error <= {report['tol_deg']:g} deg)")
+    lines.append(f"{'angle':<11}{'confidence':>11}{'max-prob':>10}")
+    for angle, r in report["max_recall_at_full_precision"].items():
+        lines.append(f"{angle:<11}{r['confidence']:>11.3f}{r['max_prob']:>10.3f}")
+    return "\n".join(lines)
+
+
+def plot_pr_curves(report: dict, path: str | Path, title: str = "") -> None:
+    """PNG: one panel per decoded angle, the PR curves of the confidence and of the max probability."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
+    for ax, angle in zip(axes, ("official", "continuous")):
+        for score, style, label in (("confidence", "-", "confidence c"), ("max_prob", "--", "max probability")):
+            c = report["pr_curves"][angle][score]
+            r = report["max_recall_at_full_precision"][angle][score]
+            ax.plot(c["recall"], c["precision"], style, label=f"{label} (recall@P=1: {r:.3f})")
+        ax.set_title(f"{angle} angle (reliable: error <= {report['tol_deg']:g} deg)")
+        ax.set_xlabel("recall")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower left")
+    axes[0].set_ylabel("precision")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    try:
+        fig.savefig(str(path), dpi=110)
+    except OSError as e:
+        raise HoeError(f"cannot write plot {path}: {e.strerror or e}") from None
+    finally:
+        plt.close(fig)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m bench.accuracy",
+                                description="Orientation accuracy (Table I columns) and confidence quality of a "
+                                            "Part-HOE ONNX model on COCO-WholeBody + MEBOW orientation data.")
+    p.add_argument("--images", required=True, help="folder of the images (e.g. <root>/images/val2017)")
+    p.add_argument("--wholebody", required=True, help="COCO-WholeBody keypoints JSON")
+    p.add_argument("--orientation", required=True, help="orientation JSON keyed <image_id>_<ann_id>")
+    p.add_argument("--model", required=True, help="Part-HOE ONNX model")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="reference",
+                   help="crop rule: full = GT box x1.25 for every sample; lower-body = the reference's joint-derived "
+                        "lower-body crop for every eligible sample (others skipped); reference = the released "
+                        "code's mix (lower-body where eligible, else full) (default: reference)")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--tol-deg", type=float, default=RELIABLE_TOL_DEG,
+                   help="a prediction is reliable when its error is within this (default 20, as the paper)")
+    p.add_argument("--report", help="write the JSON report here")
+    p.add_argument("--plot", help="write the PR-curve PNG here")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    return p.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Load data and model, predict, print the table, write report and plot; returns the report."""
+    from export.annotations import load_samples
+    from runtime.estimator import HoeEstimator
+
+    if args.batch_size < 1:
+        raise HoeError(f"--batch-size must be at least 1, got {args.batch_size}")
+    if not (args.tol_deg >= 0 and math.isfinite(args.tol_deg)):
+        raise HoeError(f"--tol-deg must be a non-negative number, got {args.tol_deg}")
+    samples = load_samples(args.wholebody, args.orientation, args.images)
+    if not samples:
+        raise HoeError(f"no annotated sample in {args.orientation} matches {args.wholebody}: nothing to evaluate")
+    estimator = HoeEstimator(args.model, device=args.device)
+    t0 = time.perf_counter()
+    preds, skipped = predict_samples(estimator, samples, args.protocol, args.batch_size,
+                                     show_progress=not args.no_progress)
+    seconds = time.perf_counter() - t0
+    if not preds.keys:
+        raise HoeError(f"no sample is eligible for protocol {args.protocol!r} ({skipped} skipped): try --protocol full")
+
+    report = build_report(preds, args.tol_deg)
+    meta = estimator.meta
+    report = {
+        "model": {"path": str(args.model), "weights": meta.weights, "precision": meta.precision,
+                  "trained": bool(meta.trained), "provider": estimator.provider},
+        "data": {"images": str(args.images), "wholebody": str(args.wholebody), "orientation": str(args.orientation),
+                 "samples": len(samples), "evaluated": len(preds.keys), "skipped": skipped,
+                 "lower_body_crops": int(preds.lower_body.sum())},
+        "protocol": args.protocol,
+        **report,
+        "timing": {"seconds": round(seconds, 3), "crops_per_s": round(len(preds.keys) / max(seconds, 1e-9), 2)},
+    }
+    header = (f"protocol={args.protocol}  evaluated={len(preds.keys)}  skipped={skipped}  "
+              f"lower-body crops={int(preds.lower_body.sum())}  weights={meta.weights}")
+    print(header)
+    print(format_table(report))
+    if args.report:
+        try:
+            Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+        except OSError as e:
+            raise HoeError(f"cannot write report {args.report}: {e.strerror or e}") from None
+    if args.plot:
+        plot_pr_curves(report, args.plot, title=f"{Path(args.model).name}, protocol {args.protocol}")
+    return report
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        run(args)
+    except HoeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
