@@ -1,0 +1,207 @@
+"""Export Part-HOE to a self-describing ONNX file for the torch-free runtime.
+
+    python -m export.to_onnx --checkpoint parthoe_s.pth --output parthoe_s.onnx [--keypoints] [--int8] [--fp16]
+    python -m export.to_onnx --random-init --output untrained.onnx          # tests and benchmarks only
+
+The graph takes ``images`` float32 [N,3,256,192] (dynamic N) and returns ``orientation`` [N,72] (softmax) and
+``confidence`` [N,1]; with ``--keypoints`` also ``heatmaps`` [N,23,64,48]. Without ``--keypoints`` the heatmap
+branch is not in the graph at all (a fifth of the compute). After export the file is run with onnxruntime and
+compared with PyTorch on the same random batch (N=1 and N=3); the export fails if any output differs by more
+than 1e-4. The metadata (see runtime/estimator.py) lets the runtime configure itself from the file.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from export.checkpoint import build_from_checkpoint
+from export.model import CONFIGS, INPUT_HW, NUM_BINS, PartHOE, part_hoe
+from runtime.crop import IMAGENET_MEAN_RGB, IMAGENET_STD_RGB
+from runtime.errors import HoeError
+
+EXPORTER = "parthoe-edge export.to_onnx 0.1.0"
+PARITY_TOL = 1e-4
+ANGLE_CONVENTION = ("MEBOW: body yaw relative to the camera, degrees in [0,360); 0 = facing away from the camera, "
+                    "90 = facing image-left, 180 = facing the camera, 270 = facing image-right")
+log = logging.getLogger("export.to_onnx")
+
+
+class ExportGraph(nn.Module):
+    """The inference graph: (orientation, confidence[, heatmaps]) in that order."""
+
+    def __init__(self, model: PartHOE, keypoints: bool):
+        super().__init__()
+        self.model = model
+        self.keypoints = keypoints
+
+    def forward(self, images: torch.Tensor):
+        if self.keypoints:
+            heatmaps, probs, conf = self.model(images)
+            return probs, conf, heatmaps
+        return self.model.forward_orientation(images)
+
+
+def output_names(keypoints: bool) -> list[str]:
+    return ["orientation", "confidence"] + (["heatmaps"] if keypoints else [])
+
+
+def metadata(weights: str, outputs: list[str], config: str, precision: str = "fp32") -> dict[str, str]:
+    return {
+        "model_kind": "part-hoe",
+        "input_size": f"{INPUT_HW[0]},{INPUT_HW[1]}",
+        "mean": ",".join(str(v) for v in IMAGENET_MEAN_RGB),
+        "std": ",".join(str(v) for v in IMAGENET_STD_RGB),
+        "color_order": "RGB",
+        "bins": str(NUM_BINS),
+        "bin_width_deg": str(360.0 / NUM_BINS),
+        "angle_convention": ANGLE_CONVENTION,
+        "outputs": ",".join(outputs),
+        "weights": weights,
+        "config": config,
+        "precision": precision,
+        "exporter": EXPORTER,
+        "preprocessing": "box center/scale x1.25 at aspect 0.75, HRNet affine, INTER_LINEAR, black border, "
+                         "RGB/255, mean/std",
+    }
+
+
+def check_output_path(path: Path) -> None:
+    if path.is_dir():
+        raise HoeError(f"--output {path} is a directory; give a file name such as {path / 'parthoe.onnx'}")
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise HoeError(f"cannot create the output folder {parent}: {e.strerror}") from None
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise HoeError(f"cannot write {path}: permission denied; choose another --output")
+
+
+def export_onnx(model: PartHOE, path: Path, keypoints: bool, meta: dict[str, str], opset: int = 17) -> None:
+    import onnx
+
+    graph = ExportGraph(model.eval(), keypoints).eval()
+    names = output_names(keypoints)
+    dummy = torch.zeros(2, 3, *INPUT_HW)
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")  # the legacy exporter's deprecation notices
+        torch.onnx.export(graph, (dummy,), str(path), input_names=["images"], output_names=names,
+                          dynamic_axes={n: {0: "batch"} for n in ["images", *names]},
+                          opset_version=opset, do_constant_folding=True, dynamo=False)
+    proto = onnx.load(str(path))
+    for k, v in meta.items():
+        proto.metadata_props.add(key=k, value=v)
+    onnx.save(proto, str(path))
+
+
+def torch_outputs(model: PartHOE, x: np.ndarray, keypoints: bool) -> list[np.ndarray]:
+    with torch.no_grad():
+        outs = ExportGraph(model.eval(), keypoints)(torch.from_numpy(x))
+    return [o.numpy() for o in outs]
+
+
+def ort_outputs(path: Path, x: np.ndarray, names: list[str]) -> list[np.ndarray]:
+    from runtime.session import make_session
+
+    return make_session(path).run(names, {"images": x})
+
+
+def parity(model: PartHOE, path: Path, keypoints: bool, seed: int = 0) -> dict[str, float]:
+    """Max |onnxruntime - PyTorch| per output over random batches of 1 and 3."""
+    rng = np.random.default_rng(seed)
+    names = output_names(keypoints)
+    worst = dict.fromkeys(names, 0.0)
+    for n in (1, 3):
+        x = rng.standard_normal((n, 3, *INPUT_HW)).astype(np.float32)
+        for name, a, b in zip(names, torch_outputs(model, x, keypoints), ort_outputs(path, x, names)):
+            worst[name] = max(worst[name], float(np.abs(a - b).max()))
+    return worst
+
+
+def variant_path(out: Path, tag: str) -> Path:
+    return out.with_name(f"{out.stem}.{tag}{out.suffix or '.onnx'}")
+
+
+def report_drift(model: PartHOE, fp32: Path, variant: Path, keypoints: bool) -> dict[str, float]:
+    from export.quantize import drift
+
+    x = np.random.default_rng(1).standard_normal((16, 3, *INPUT_HW)).astype(np.float32)
+    names = output_names(keypoints)
+    ref = torch_outputs(model, x, keypoints)
+    var = ort_outputs(variant, x, names)
+    return drift(ref[0], var[0], ref[1], var[1])
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m export.to_onnx", description=__doc__.split("\n\n")[0])
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", type=Path, help="Part-HOE checkpoint (.pth), e.g. the official parthoe_s.pth")
+    src.add_argument("--random-init", action="store_true", help="untrained weights (tests, benchmarks)")
+    p.add_argument("--output", type=Path, required=True, help="ONNX file to write")
+    p.add_argument("--config", choices=sorted(CONFIGS), default=None,
+                   help="model configuration (default: as recorded in the checkpoint, else vits)")
+    p.add_argument("--keypoints", action="store_true", help="also output the 23 joint heatmaps")
+    p.add_argument("--int8", action="store_true", help="also write OUTPUT.int8.onnx (dynamic int8 MatMul/Gemm)")
+    p.add_argument("--fp16", action="store_true", help="also write OUTPUT.fp16.onnx (for GPU providers)")
+    p.add_argument("--opset", type=int, default=17)
+    p.add_argument("--seed", type=int, default=0, help="seed of the random init")
+    return p.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    check_output_path(args.output)
+    if args.random_init:
+        torch.manual_seed(args.seed)
+        config = args.config or "vits"
+        model, weights = part_hoe(config), "random-init"
+        print(f"WARNING: exporting RANDOM-INIT weights ({config}); the model's outputs are meaningless",
+              file=sys.stderr)
+    else:
+        model, config, weights = build_from_checkpoint(args.checkpoint, args.config)
+    model.eval()
+    names = output_names(args.keypoints)
+    export_onnx(model, args.output, args.keypoints, metadata(weights, names, config), args.opset)
+    diffs = parity(model, args.output, args.keypoints, args.seed)
+    size_mb = args.output.stat().st_size / 1e6
+    print(f"wrote {args.output} ({size_mb:.1f} MB, config {config}, weights {weights[:23]}, outputs {names})")
+    print("parity onnxruntime vs PyTorch (max abs, N=1 and N=3): "
+          + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
+    bad = {k: v for k, v in diffs.items() if not v <= PARITY_TOL}
+    if bad:
+        print(f"error: export parity failed, max abs difference above {PARITY_TOL}: {bad}", file=sys.stderr)
+        return 1
+    if args.int8:
+        from export.quantize import quantize_int8
+        q = quantize_int8(args.output, variant_path(args.output, "int8"))
+        d = report_drift(model, args.output, q, args.keypoints)
+        print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
+              + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
+    if args.fp16:
+        from export.quantize import convert_fp16
+        h = convert_fp16(args.output, variant_path(args.output, "fp16"))
+        d = report_drift(model, args.output, h, args.keypoints)
+        print(f"wrote {h} ({h.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
+              + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
+    return 0
+
+
+def main(argv=None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
+    args = parse_args(argv)
+    try:
+        return run(args)
+    except HoeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
