@@ -319,7 +319,12 @@ def build_report(preds: Predictions, tol_deg: float = RELIABLE_TOL_DEG) -> dict:
               for a in errors}
     curves = {a: {s: precision_recall_curve(v, errors[a], tol_deg).to_json() for s, v in scores.items()}
               for a in errors}
-    return {"metrics": metrics, "tol_deg": tol_deg, "max_recall_at_full_precision": recall, "pr_curves": curves}
+    rows = [{"key": k, "gt_deg": round(float(g), 3), "deg": float(d), "deg_continuous": round(float(c), 3),
+             "confidence": round(float(cf), 6), "max_prob": round(float(mp), 6), "lower_body": bool(lb)}
+            for k, g, d, c, cf, mp, lb in zip(preds.keys, preds.gt_deg, preds.deg, preds.deg_continuous,
+                                              preds.confidence, preds.max_prob, preds.lower_body)]
+    return {"metrics": metrics, "tol_deg": tol_deg, "max_recall_at_full_precision": recall, "pr_curves": curves,
+            "samples": rows}
 
 
 def _pct(v) -> str:
