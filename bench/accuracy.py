@@ -179,6 +179,7 @@ class Progress:
         self.done = 0
         self._start = time.perf_counter()
         self._last_draw = -1.0
+        self._drawn = -1
 
     def update(self, n: int) -> None:
         self.done += n
@@ -188,6 +189,7 @@ class Progress:
 
     def _draw(self, now: float) -> None:
         self._last_draw = now
+        self._drawn = self.done
         frac = self.done / self.total if self.total else 1.0
         bar = "#" * int(round(frac * self.width))
         rate = self.done / max(now - self._start, 1e-9)
@@ -196,7 +198,8 @@ class Progress:
         self.stream.flush()
 
     def close(self) -> None:
-        self._draw(time.perf_counter())
+        if self._drawn != self.done:
+            self._draw(time.perf_counter())
         self.stream.write("\n")
         self.stream.flush()
 
