@@ -14,8 +14,6 @@ initialise the backbone and the heatmap deconvolutions for training; see ``load_
 from __future__ import annotations
 
 import hashlib
-import pickle
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +42,7 @@ def read_checkpoint(path: str | Path) -> dict:
         raise HoeError(f"checkpoint not found: {path}")
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, RuntimeError, ValueError, OSError) as e:
+    except Exception as e:  # torch.load raises many types on foreign bytes (IndexError, UnpicklingError, ...)
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise HoeError(f"{path} is not a readable PyTorch checkpoint ({first[:160]})") from None
     if not isinstance(obj, Mapping):

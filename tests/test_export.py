@@ -1,0 +1,88 @@
+"""python -m export.to_onnx: the ONNX contract, parity, metadata, variants and the errors users meet."""
+import hashlib
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from export import to_onnx
+from export.model import part_hoe
+from runtime.session import make_session
+
+
+def export(tmp_path, *args):
+    return to_onnx.main([*args])
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    torch.manual_seed(11)
+    model = part_hoe("tiny")
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pth"
+    torch.save({"model": model.state_dict(), "config": "tiny"}, path)
+    return path, model.eval()
+
+
+def test_checkpoint_export_contract_metadata_and_parity(tmp_path, tiny_ckpt, capsys):
+    ckpt, model = tiny_ckpt
+    out = tmp_path / "m.onnx"
+    assert to_onnx.main(["--checkpoint", str(ckpt), "--output", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "parity onnxruntime vs PyTorch" in printed
+    proto = onnx.load(str(out))
+    onnx.checker.check_model(proto)
+    meta = {p.key: p.value for p in proto.metadata_props}
+    assert meta["weights"] == "sha256:" + hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    assert meta["model_kind"] == "part-hoe" and meta["input_size"] == "256,192" and meta["bins"] == "72"
+    assert meta["mean"] == "0.485,0.456,0.406" and meta["std"] == "0.229,0.224,0.225"
+    assert meta["color_order"] == "RGB" and meta["bin_width_deg"] == "5.0" and meta["config"] == "tiny"
+    assert meta["outputs"] == "orientation,confidence" and meta["exporter"].startswith("parthoe-edge")
+    assert [i.name for i in proto.graph.input] == ["images"]
+    assert [o.name for o in proto.graph.output] == ["orientation", "confidence"]
+    # no heatmap branch in the graph without --keypoints
+    assert not any(n.op_type == "ConvTranspose" for n in proto.graph.node)
+    sess = make_session(out)
+    for n in (1, 5):  # dynamic batch, compared with PyTorch independently of the exporter's own check
+        x = np.random.default_rng(n).standard_normal((n, 3, 256, 192)).astype(np.float32)
+        probs, conf = sess.run(["orientation", "confidence"], {"images": x})
+        with torch.no_grad():
+            _, p_ref, c_ref = model(torch.from_numpy(x))
+        assert probs.shape == (n, 72) and conf.shape == (n, 1)
+        assert np.abs(probs - p_ref.numpy()).max() < 1e-5 and np.abs(conf - c_ref.numpy()).max() < 1e-5
+
+
+def test_keypoints_int8_and_fp16_variants(tmp_path):
+    out = tmp_path / "k.onnx"
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--keypoints", "--int8", "--fp16",
+                         "--output", str(out)]) == 0
+    proto = onnx.load(str(out))
+    assert [o.name for o in proto.graph.output] == ["orientation", "confidence", "heatmaps"]
+    sess = make_session(out)
+    heat = sess.run(["heatmaps"], {"images": np.zeros((2, 3, 256, 192), np.float32)})[0]
+    assert heat.shape == (2, 23, 64, 48)
+    for tag, precision in (("int8", "int8"), ("fp16", "fp16")):
+        var = tmp_path / f"k.{tag}.onnx"
+        meta = {p.key: p.value for p in onnx.load(str(var), load_external_data=False).metadata_props}
+        assert meta["precision"] == precision and meta["weights"] == "random-init"
+    int8 = onnx.load(str(tmp_path / "k.int8.onnx"))
+    assert any("Integer" in n.op_type or "Quant" in n.op_type for n in int8.graph.node)
+
+
+def test_bad_inputs_give_one_line_errors(tmp_path, capsys, tiny_ckpt):
+    assert to_onnx.main(["--checkpoint", str(tmp_path / "missing.pth"), "--output", str(tmp_path / "a.onnx")]) == 2
+    assert "checkpoint not found" in capsys.readouterr().err
+    junk = tmp_path / "junk.pth"
+    junk.write_text("hello")
+    assert to_onnx.main(["--checkpoint", str(junk), "--output", str(tmp_path / "a.onnx")]) == 2
+    assert "not a readable PyTorch checkpoint" in capsys.readouterr().err
+    ckpt, _ = tiny_ckpt
+    assert to_onnx.main(["--checkpoint", str(ckpt), "--config", "vits", "--output", str(tmp_path / "a.onnx")]) == 2
+    err = capsys.readouterr().err
+    assert "does not match the Part-HOE model" in err and err.count("\n") == 1
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(blocker / "m.onnx")]) == 2
+    assert "cannot create the output folder" in capsys.readouterr().err
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
