@@ -1,0 +1,197 @@
+"""Tracker: IDs on synthetic crossing / occluded box tracks, ID lifetime, low-score pass, propagate."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runtime.tracker import Tracker, associate, iou_matrix
+from runtime.types import Detections
+
+W, H = 40.0, 100.0
+
+
+def box(x1, y1, w=W, h=H):
+    return [x1, y1, x1 + w, y1 + h]
+
+
+def dets(boxes, scores=None, rng=None):
+    boxes = np.array(boxes, np.float32).reshape(-1, 4)
+    scores = np.full(len(boxes), 0.9, np.float32) if scores is None else np.asarray(scores, np.float32)
+    if rng is not None:  # detector order must not matter
+        p = rng.permutation(len(boxes))
+        boxes, scores = boxes[p], scores[p]
+    return Detections(boxes, scores)
+
+
+def ids_by_truth(tracks, truth: dict[str, list[float]]) -> dict[str, int]:
+    """Map each ground-truth box name to the id of the track reporting exactly that box."""
+    out = {}
+    for name, b in truth.items():
+        hit = [t.id for t in tracks if np.allclose(t.box, b)]
+        assert len(hit) <= 1
+        if hit:
+            out[name] = hit[0]
+    return out
+
+
+# ---------------------------------------------------------------- building blocks
+
+def test_iou_matrix_hand_values():
+    a = [[0, 0, 10, 10], [0, 0, 10, 5]]
+    b = [[5, 0, 15, 10], [20, 20, 30, 30], [0, 0, 10, 10]]
+    expected = [[50 / 150, 0, 1], [25 / 125, 0, 0.5]]
+    np.testing.assert_allclose(iou_matrix(a, b), expected)
+
+
+def test_associate_maximises_acceptable_pairs():
+    # IoU: T1-D1 0.667, T1-D2 0.538, T2-D1 0.667, T2-D2 0.176 (< 0.3).
+    # Greedy best-first would take T1-D1 and then reject T2-D2: one match. Two are possible.
+    tracks = np.array([[0, 0, 10, 10], [4, 0, 14, 10]], float)
+    dts = np.array([[2, 0, 12, 10], [-3, 0, 7, 10]], float)
+    pairs, ut, ud = associate(tracks, dts, 0.3)
+    assert sorted(pairs) == [(0, 1), (1, 0)] and ut == [] and ud == []
+    pairs, ut, ud = associate(tracks, dts, 0.6)  # only the 0.667 pairs are acceptable; one of them wins
+    assert len(pairs) == 1 and len(ut) == 1 and len(ud) == 1
+    assert associate(np.zeros((0, 4)), dts, 0.3) == ([], [], [0, 1])
+
+
+# ---------------------------------------------------------------- life cycle
+
+def test_newborn_track_and_counters():
+    tr = Tracker()
+    out = tr.update(dets([box(10, 20)], [0.8]))
+    assert len(out) == 1
+    t = out[0]
+    assert (t.id, t.age, t.hits, t.misses) == (1, 1, 1, 0)
+    np.testing.assert_array_equal(t.box, box(10, 20))
+    assert t.score == pytest.approx(0.8)
+    t = tr.update(dets([box(13, 20)], [0.7]))[0]
+    assert (t.id, t.age, t.hits, t.misses) == (1, 2, 2, 0)
+    np.testing.assert_array_equal(t.box, box(13, 20))  # the detection, not the Kalman estimate
+    assert tr.update(Detections.empty()) == []  # missed: not reported ...
+    assert tr.active_ids == [1]  # ... but kept
+    t = tr.update(dets([box(19, 20)]))[0]
+    assert (t.id, t.age, t.hits, t.misses) == (1, 4, 3, 0)
+
+
+def test_ids_never_reused_and_counted_per_tracker():
+    tr = Tracker(max_misses=3)
+    for f in range(5):
+        assert [t.id for t in tr.update(dets([box(100, 50)]))] == [1]
+    for f in range(3):  # misses 1, 2, 3: still alive
+        assert tr.update(Detections.empty()) == [] and tr.removed_ids == [] and tr.active_ids == [1]
+    tr.update(Detections.empty())  # misses 4 > 3: ended
+    assert tr.removed_ids == [1] and tr.active_ids == []
+    tr.update(Detections.empty())
+    assert tr.removed_ids == []  # only the ids ended during the last call
+    # the same person comes back at the same place: a new id, never 1 again
+    assert [t.id for t in tr.update(dets([box(100, 50)]))] == [2]
+    # a second tracker (another stream) counts from 1 on its own
+    assert [t.id for t in Tracker().update(dets([box(0, 0)]))] == [1]
+    assert [t.id for t in tr.update(dets([box(100, 50), box(300, 50)]))] == [2, 3]
+
+
+def test_min_hits_confirms_before_giving_an_id():
+    tr = Tracker(min_hits=3)
+    assert tr.update(dets([box(400, 10)])) == []  # one-frame false positive: never confirmed
+    assert tr.update(dets([box(50, 50)])) == []
+    assert tr.update(dets([box(52, 50)])) == []
+    out = tr.update(dets([box(54, 50)]))
+    assert [(t.id, t.hits, t.age) for t in out] == [(1, 3, 3)]  # the false positive did not use id 1
+
+
+# ---------------------------------------------------------------- synthetic scenes
+
+def test_two_crossing_people_keep_their_ids():
+    rng = np.random.default_rng(0)
+    tr = Tracker()
+    seen: dict[str, set[int]] = {"A": set(), "B": set()}
+    for f in range(40):
+        truth = {"A": box(20 + 8 * f, 100), "B": box(340 - 8 * f, 108)}  # same place at f = 20
+        out = tr.update(dets(list(truth.values()), rng=rng))
+        assert len(out) == 2
+        for name, i in ids_by_truth(out, truth).items():
+            seen[name].add(i)
+    assert len(seen["A"]) == 1 and len(seen["B"]) == 1 and seen["A"] != seen["B"]
+
+
+def test_crossing_with_the_rear_person_hidden_keeps_ids():
+    # A walks behind B and is not detected for 5 frames around the crossing. Matching A's reappearance to
+    # its last seen box would take B's box (much closer); the constant-velocity coast finds A.
+    rng = np.random.default_rng(1)
+    tr = Tracker()
+    ids: dict[str, set[int]] = {"A": set(), "B": set()}
+    for f in range(40):
+        truth = {"A": box(20 + 8 * f, 100), "B": box(340 - 8 * f, 104)}
+        if 18 <= f <= 22:
+            del truth["A"]
+        out = tr.update(dets(list(truth.values()), rng=rng))
+        got = ids_by_truth(out, truth)
+        assert set(got) == set(truth)
+        for name, i in got.items():
+            ids[name].add(i)
+    assert ids["A"] == {1} and ids["B"] == {2}
+
+
+def test_occluded_person_gets_the_same_id_back():
+    tr = Tracker(max_misses=10)
+    for f in range(30):
+        b = box(50 + 5 * f, 80 + 1 * f)
+        out = tr.update(dets([b]) if not 10 <= f < 16 else Detections.empty())
+        if 10 <= f < 16:
+            assert out == [] and tr.active_ids == [1]
+        else:
+            assert [t.id for t in out] == [1]
+            np.testing.assert_array_equal(out[0].box, b)
+
+
+def test_low_score_detections_extend_tracks_but_never_start_them():
+    tr = Tracker(high_thr=0.5, low_thr=0.1)
+    for f in range(5):
+        tr.update(dets([box(100 + 3 * f, 50)], [0.9]))
+    for f in range(5, 10):  # the person is partly hidden: score 0.3; a lone 0.3 box far away
+        out = tr.update(dets([box(100 + 3 * f, 50), box(500, 50)], [0.3, 0.3]))
+        assert [(t.id, round(t.score, 3)) for t in out] == [(1, 0.3)]
+    out = tr.update(dets([box(130, 50)], [0.05]))  # below low_thr: ignored
+    assert out == [] and tr.active_ids == [1]
+
+
+def test_detector_boxes_that_are_degenerate_are_ignored():
+    tr = Tracker()
+    out = tr.update(Detections(np.array([[10, 10, 10, 50], [0, 0, np.nan, 5], [0, 0, 20, 40]], np.float32),
+                               np.array([0.9, 0.9, 0.8], np.float32)))
+    assert len(out) == 1 and np.allclose(out[0].box, [0, 0, 20, 40])
+
+
+# ---------------------------------------------------------------- detect every k-th frame
+
+def test_propagate_coasts_between_detections():
+    tr = Tracker()
+    vx, vy = 6.0, 2.0
+    k = 3
+    for f in range(31):
+        b = box(20 + vx * f, 40 + vy * f)
+        out = tr.update(dets([b])) if f % k == 0 else tr.propagate()
+        assert [t.id for t in out] == [1]
+        if f % k == 0:
+            np.testing.assert_array_equal(out[0].box, b)
+            assert out[0].misses == 0
+    # frames 31, 32 (last detection at 30): constant-velocity prediction, within a pixel of the truth
+    for j, f in enumerate((31, 32), start=1):
+        t = tr.propagate()[0]
+        assert t.misses == j
+        np.testing.assert_allclose(t.box, box(20 + vx * f, 40 + vy * f), atol=1.0)
+    t = tr.update(dets([box(20 + vx * 33, 40 + vy * 33)]))[0]
+    assert t.misses == 0 and t.id == 1
+
+
+def test_propagate_counts_misses_and_ends_tracks():
+    tr = Tracker(max_misses=4)
+    tr.update(dets([box(10, 10)]))
+    tr.update(Detections.empty())  # lost at a detector frame: not reported while coasting
+    assert tr.propagate() == []
+    for _ in range(2):
+        tr.propagate()
+        assert tr.removed_ids == []
+    tr.propagate()  # 5 frames without a match > 4
+    assert tr.removed_ids == [1] and tr.active_ids == []
