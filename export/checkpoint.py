@@ -212,3 +212,61 @@ def load_vitpose_pretrain(model: PartHOE, path: str | Path, with_final_layer: bo
         ignored.append(k)
     model.load_state_dict(mapped, strict=False)
     return PretrainReport(loaded=sorted(mapped), fresh=[k for k in target if k not in mapped], ignored=ignored)
+
+
+# --- command line: check a checkpoint without exporting it ---------------------------------------------------
+
+def frozen_keys(model: PartHOE) -> list[str]:
+    """Keys the reference training never updates (spec §5.6): patch_embed, pos_embed, blocks 1-9 entirely and
+    norm2 + mlp of every block."""
+    keys = ["pos_embed", "patch_embed.proj.weight", "patch_embed.proj.bias"]
+    for i, _ in enumerate(model.blocks):
+        p = f"blocks.{i}."
+        if 1 <= i <= 9:
+            keys += [k for k in model.state_dict() if k.startswith(p)]
+        else:
+            keys += [p + n for n in ("norm2.weight", "norm2.bias", "mlp.fc1.weight", "mlp.fc1.bias",
+                                     "mlp.fc2.weight", "mlp.fc2.bias")]
+    return keys
+
+
+def compare_frozen_with_pretrain(model: PartHOE, pretrain_path: str | Path) -> tuple[int, list[str]]:
+    """If a Part-HOE model was trained from this pretrain with the reference freezing, its frozen tensors
+    are bit-identical to the pretrain's. Returns (number compared, keys that differ)."""
+    reference = part_hoe(next(n for n, c in CONFIGS.items() if c["embed_dim"] == model.pos_embed.shape[-1]))
+    load_vitpose_pretrain(reference, pretrain_path, with_final_layer=False)
+    ref, got = reference.state_dict(), model.state_dict()
+    keys = frozen_keys(model)
+    return len(keys), [k for k in keys if not torch.equal(ref[k], got[k])]
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m export.checkpoint",
+                                description="Check that a Part-HOE checkpoint loads strictly.")
+    p.add_argument("checkpoint", type=Path)
+    p.add_argument("--config", choices=sorted(CONFIGS), default=None)
+    p.add_argument("--pretrain", type=Path, help="ViTPose pretrain: check the frozen tensors are identical")
+    args = p.parse_args(argv)
+    try:
+        model, name, weights = build_from_checkpoint(args.checkpoint, args.config)
+        n = sum(t.numel() for t in model.parameters())
+        print(f"{args.checkpoint}: loads strictly as config {name}: {len(model.state_dict())} keys, "
+              f"{n:,} parameters, {weights}")
+        if args.pretrain:
+            count, differ = compare_frozen_with_pretrain(model, args.pretrain)
+            if differ:
+                print(f"{len(differ)} of {count} frozen tensors differ from {args.pretrain} "
+                      f"({_name_some(differ)}): not trained from this pretrain with the reference freezing")
+            else:
+                print(f"all {count} frozen tensors are bit-identical to {args.pretrain}")
+    except HoeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -153,3 +153,25 @@ def test_vitpose_loader_refuses_a_parthoe_file_and_a_wrong_backbone(tmp_path, of
     src.pop("backbone.last_norm.weight")
     with pytest.raises(HoeError, match=r"1 backbone keys missing \(last_norm.weight\).*pos_embed"):
         load_vitpose_pretrain(part_hoe("vits"), save(tmp_path, {"state_dict": src}, "vitb.pth"))
+
+
+def test_check_command_reports_frozen_tensors_against_the_pretrain(tmp_path, official_state, capsys):
+    from export.checkpoint import main
+
+    pre = save(tmp_path, {"state_dict": vitpose_checkpoint(official_state)}, "vit+s-coco.pth")
+    model = part_hoe("vits")
+    load_vitpose_pretrain(model, pre)
+    with torch.no_grad():  # "training" that respects the reference freezing: only trainable tensors move
+        model.blocks[0].attn.qkv.weight.add_(1.0)
+        model.decoder.hoe_head.weight.add_(1.0)
+    trained = save(tmp_path, model.state_dict(), "trained.pth")
+    assert main([str(trained), "--pretrain", str(pre)]) == 0
+    out = capsys.readouterr().out
+    assert "loads strictly as config vits: 181 keys, 25,369,824 parameters" in out
+    # patch_embed (2) + pos_embed (1) + blocks 1-9 (9 x 12 keys) + norm2 and mlp of blocks 0, 10, 11 (3 x 6)
+    assert f"all {3 + 9 * 12 + 3 * 6} frozen tensors are bit-identical" in out
+    with torch.no_grad():
+        model.blocks[5].mlp.fc1.weight.add_(1.0)  # a frozen tensor changed
+    assert main([str(save(tmp_path, model.state_dict(), "t2.pth")), "--pretrain", str(pre)]) == 0
+    assert "1 of 129 frozen tensors differ" in capsys.readouterr().out
+    assert main([str(tmp_path / "none.pth")]) == 2
