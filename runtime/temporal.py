@@ -1,0 +1,181 @@
+"""Per-track temporal filtering of the heading: the paper's confidence gate and a circular Kalman filter.
+
+Angles are degrees in [0, 360), MEBOW convention (runtime/types.py). Both stages behave across the 359/0
+wrap: no angle is ever averaged or differenced without wrapping the difference to [-180, 180).
+
+- ``ConfidenceGate`` (the Part-HOE paper's robot-following rule): keep the last ``window`` frames and use
+  the most confident estimate among them; an estimate under ``min_confidence`` is never used. Ties go to
+  the newer estimate. ``skip()`` records a frame without an estimate, so the window is in frames.
+- ``AngleKalman``: filterpy ``KalmanFilter`` with state (angle, angular rate), F = [[1, dt], [0, 1]],
+  H = [1, 0], process noise from a white angular acceleration (``Q_discrete_white_noise``). filterpy's
+  linear update has no residual hook, so the measurement is unwrapped relative to the prediction,
+  z' = pred + wrap(z - pred) with wrap(a) = (a + 180) mod 360 - 180; after the update the state angle is
+  wrapped back to [0, 360). The measurement variance grows as the confidence falls,
+  R = meas_std^2 / max(conf, min_conf). Optional chi-square gate (``gate_chi2``, e.g. 3.84 = df 1, 95%):
+  when the normalised innovation y^2 / (P + R) exceeds it (typically a front/back flip of the model), R is
+  inflated just enough to bring it to the gate, so one wild frame moves the estimate only a little while a
+  lasting change is still followed as the prediction's uncertainty grows.
+- ``TrackSmoother``: the gate then the filter, for one track. The filter is fed the gate's pick only when
+  that pick is a sample it has not seen (a pick held for several frames is not counted again as new
+  evidence); otherwise it coasts. The picks' order is monotonic, so one counter suffices.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+CHI2_95_DF1 = 3.841  # chi-square 95% quantile, 1 degree of freedom
+
+
+def wrap180(a: float) -> float:
+    """Angle difference in degrees -> [-180, 180)."""
+    return (float(a) + 180.0) % 360.0 - 180.0
+
+
+def wrap360(a: float) -> float:
+    """Angle in degrees -> [0, 360) (never 360.0 through rounding)."""
+    v = float(a) % 360.0
+    return 0.0 if v >= 360.0 else v
+
+
+def _usable(deg, conf) -> bool:
+    return deg is not None and conf is not None and math.isfinite(deg) and math.isfinite(conf)
+
+
+class ConfidenceGate:
+    """The most confident of the last ``window`` frames (see the module docstring)."""
+
+    def __init__(self, window: int = 5, min_confidence: float = 0.0):
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self.window = int(window)
+        self.min_confidence = float(min_confidence)
+        self._buf: deque = deque(maxlen=self.window)  # (seq, deg, conf) or None for a frame without estimate
+        self._seq = 0
+        self.pick_seq: int | None = None  # sequence number of the last pick (increases with each frame)
+        self.pick_age: int | None = None  # frames since the picked estimate (0 = this frame)
+
+    def update(self, deg: float, conf: float) -> tuple[float, float] | None:
+        """Add this frame's estimate; return (deg, conf) of the most confident usable one in the window."""
+        self._buf.append((self._seq, float(deg), float(conf)) if _usable(deg, conf) else None)
+        self._seq += 1
+        return self._pick()
+
+    def skip(self) -> tuple[float, float] | None:
+        """A frame without an estimate: ages the window. Returns the pick among the remaining frames."""
+        self._buf.append(None)
+        self._seq += 1
+        return self._pick()
+
+    def reset(self) -> None:
+        self._buf.clear()
+        self.pick_seq = self.pick_age = None
+
+    def _pick(self) -> tuple[float, float] | None:
+        best = None
+        for item in self._buf:  # oldest first; ">=" lets a newer estimate win a tie
+            if item is not None and item[2] >= self.min_confidence and (best is None or item[2] >= best[2]):
+                best = item
+        if best is None:
+            self.pick_seq = self.pick_age = None
+            return None
+        self.pick_seq = best[0]
+        self.pick_age = self._seq - 1 - best[0]
+        return best[1], best[2]
+
+
+class AngleKalman:
+    """Heading filter on the circle (see the module docstring). All angles in degrees, rates in deg/s."""
+
+    def __init__(self, dt: float = 0.1, meas_std_deg: float = 10.0, accel_std_deg: float = 200.0,
+                 rate_std0_deg: float = 90.0, min_conf: float = 0.05, gate_chi2: float | None = None):
+        self.dt = float(dt)
+        self.meas_var = float(meas_std_deg) ** 2
+        self.accel_var = float(accel_std_deg) ** 2
+        self.rate_var0 = float(rate_std0_deg) ** 2
+        self.min_conf = float(min_conf)
+        self.gate_chi2 = gate_chi2
+        self.kf: KalmanFilter | None = None
+        self.last_outlier = False  # the last update was inflated by the chi-square gate
+
+    @property
+    def initialized(self) -> bool:
+        return self.kf is not None
+
+    def measurement_var(self, conf: float) -> float:
+        return self.meas_var / max(float(conf), self.min_conf)
+
+    def update(self, deg: float, conf: float) -> float:
+        """Fuse one measurement; returns the smoothed angle in [0, 360). A non-finite one only coasts."""
+        self.last_outlier = False
+        if not _usable(deg, conf):
+            out = self.predict()
+            return math.nan if out is None else out
+        r = self.measurement_var(conf)
+        if self.kf is None:
+            self.kf = self._start(wrap360(deg), r)
+            return wrap360(self.kf.x[0, 0])
+        self.kf.predict()
+        pred = float(self.kf.x[0, 0])
+        y = wrap180(float(deg) - pred)
+        if self.gate_chi2 is not None:
+            p = float(self.kf.P[0, 0])
+            if y * y / (p + r) > self.gate_chi2:
+                r = max(r, y * y / self.gate_chi2 - p)
+                self.last_outlier = True
+        self.kf.update(np.array([[pred + y]]), R=np.array([[r]]))
+        self.kf.x[0, 0] = wrap360(self.kf.x[0, 0])
+        return float(self.kf.x[0, 0])
+
+    def predict(self) -> float | None:
+        """Coast one step without a measurement (None before the first update)."""
+        if self.kf is None:
+            return None
+        self.kf.predict()
+        self.kf.x[0, 0] = wrap360(self.kf.x[0, 0])
+        return float(self.kf.x[0, 0])
+
+    def reset(self) -> None:
+        self.kf = None
+        self.last_outlier = False
+
+    def _start(self, deg: float, r: float) -> KalmanFilter:
+        kf = KalmanFilter(dim_x=2, dim_z=1)
+        kf.F = np.array([[1.0, self.dt], [0.0, 1.0]])
+        kf.H = np.array([[1.0, 0.0]])
+        kf.Q = Q_discrete_white_noise(dim=2, dt=self.dt, var=self.accel_var)
+        kf.x = np.array([[deg], [0.0]])
+        kf.P = np.diag([r, self.rate_var0])
+        return kf
+
+
+class TrackSmoother:
+    """Gate + Kalman for one track: ``update(deg, conf)`` -> (gated_deg | None, smoothed_deg | None)."""
+
+    def __init__(self, window: int = 5, min_confidence: float = 0.0, dt: float = 0.1, **kalman_kw):
+        self.gate = ConfidenceGate(window, min_confidence)
+        self.kalman = AngleKalman(dt=dt, **kalman_kw)
+        self._fed_seq = -1
+
+    def update(self, deg: float, conf: float) -> tuple[float | None, float | None]:
+        pick = self.gate.update(deg, conf)
+        if pick is None:
+            return None, self.kalman.predict()
+        if self.gate.pick_seq > self._fed_seq:
+            self._fed_seq = self.gate.pick_seq
+            return pick[0], self.kalman.update(pick[0], pick[1])
+        return pick[0], self.kalman.predict()
+
+    def coast(self) -> float | None:
+        """A frame without an estimate for this track (coasting box, or skipped by the per-frame budget)."""
+        self.gate.skip()
+        return self.kalman.predict()
+
+    def reset(self) -> None:
+        self.gate.reset()
+        self.kalman.reset()
+        self._fed_seq = -1
