@@ -1,0 +1,266 @@
+"""``hoe-infer``: per-person orientation for a video, a camera or an image folder.
+
+    hoe-infer --video walk.mp4 --detector yolox_nano.onnx --model parthoe_s.onnx \\
+              --output-json out.jsonl --output-video out.mp4
+
+A thin shell over ``runtime.pipeline.Pipeline``: it opens the source and the outputs, runs every frame,
+shows a progress line with live FPS on stderr and a closing summary (frames, unique persons, mean ms per
+stage, FPS).
+
+Exit status: 0 done; 1 an expected failure (one ``error: ...`` line on stderr, no traceback: bad source,
+wrong model kind, unwritable output, ...), checked before any frame is processed wherever possible;
+3 the stream broke mid-way (every frame before it was written: the JSON lines are complete, the video
+readable); 130 interrupted by Ctrl-C (the frame in progress is finished and written, writers are closed,
+the summary is printed); 2 bad command-line usage (argparse).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+from runtime.errors import HoeError
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_BROKEN, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+PROGRESS_EVERY_S = 0.5  # progress refresh on a terminal
+PROGRESS_EVERY_S_PIPE = 10.0  # progress line interval when stderr is a file or a pipe
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="hoe-infer",
+        description="Per-person human orientation (Part-HOE, MEBOW convention: 0 = facing away from the camera, "
+                    "90 = facing image-left, 180 = facing the camera) for a video, camera or image folder.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--video", help="video file (.mp4, .avi, ...)")
+    src.add_argument("--camera", type=int, metavar="N", help="camera device index (OpenCV)")
+    src.add_argument("--images", metavar="DIR", help="folder of images, processed in file-name order")
+    p.add_argument("--model", required=True, help="Part-HOE ONNX model (python -m export.to_onnx)")
+    people = p.add_mutually_exclusive_group(required=True)
+    people.add_argument("--detector", metavar="PATH", help="YOLOX ONNX person detector (official release file)")
+    people.add_argument("--boxes", metavar="FILE",
+                        help='person boxes from outside: JSON lines {"frame": i, "boxes": [[x1,y1,x2,y2,score?]]}')
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--output-json", metavar="PATH|-", help="JSON lines, one object per frame ('-' = stdout)")
+    p.add_argument("--output-video", metavar="PATH", help="annotated video (mp4v)")
+    p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    p.add_argument("--detect-every", type=int, default=1, metavar="K",
+                   help="run the detector on every K-th frame and propagate tracks in between (default 1)")
+    p.add_argument("--max-crops", type=int, metavar="N",
+                   help="HOE budget: at most N persons estimated per frame, round-robin (default: all)")
+    p.add_argument("--min-confidence", type=float, default=0.0,
+                   help="estimates below this confidence are never used by the gate (default 0)")
+    p.add_argument("--score-thr", type=float, default=0.5, help="detection score that starts a track (default 0.5)")
+    p.add_argument("--fps", type=float, help="frame rate of an image folder or camera (timestamps, filter dt)")
+    p.add_argument("--prefetch", action="store_true", help="decode frames on a reader thread ahead of inference")
+    p.add_argument("--quiet", action="store_true", help="no progress line and no summary")
+    return p
+
+
+@dataclass
+class _StopFlag:
+    """Set by the first Ctrl-C: the current frame is finished, then the run ends cleanly. A second
+    Ctrl-C raises KeyboardInterrupt at once."""
+
+    requested: bool = False
+
+    def handler(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+
+class _Progress:
+    """One progress line on stderr with the FPS of the last second (no dependency)."""
+
+    def __init__(self, total: int | None, enabled: bool):
+        self.total = total
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self.every = PROGRESS_EVERY_S if self.tty else PROGRESS_EVERY_S_PIPE
+        self.t_last = time.perf_counter()
+        self.window: list[float] = []
+        self.shown = False
+
+    def update(self, done: int, persons: int) -> None:
+        now = time.perf_counter()
+        self.window.append(now)
+        while len(self.window) > 2 and now - self.window[0] > 1.0:
+            self.window.pop(0)
+        if not self.enabled or now - self.t_last < self.every:
+            return
+        self.t_last = now
+        fps = (len(self.window) - 1) / (self.window[-1] - self.window[0]) if len(self.window) > 1 else 0.0
+        total = f"/{self.total}" if self.total else ""
+        pct = f" {100.0 * done / self.total:5.1f}%" if self.total else ""
+        line = f"frame {done}{total}{pct}  {fps:5.1f} FPS  persons {persons}"
+        if self.tty:
+            sys.stderr.write("\r" + line + "   ")
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+        self.shown = True
+
+    def finish(self) -> None:
+        if self.enabled and self.shown and self.tty:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _summary(pipe, frames: int, wall_s: float, trained: bool) -> str:
+    stages = pipe.timer.summary()
+    order = ["decode", "detect", "track", "crop", "hoe", "smooth", "draw", "write"]
+    parts = [f"{s} {stages[s][0]:.1f} ms x{stages[s][1]}" for s in order if s in stages]
+    fps = frames / wall_s if wall_s > 0 else 0.0
+    ms = 1000.0 * wall_s / frames if frames else 0.0
+    lines = [f"hoe-infer: {frames} frames, {len(pipe.seen_ids)} persons (unique track ids), "
+             f"{pipe.crops} HOE crops in {pipe.hoe_calls} calls, {fps:.1f} FPS ({ms:.1f} ms/frame)",
+             "  mean per call: " + (" | ".join(parts) if parts else "-")]
+    if not trained:
+        lines.append("  UNTRAINED MODEL: random-init weights, the orientations above are meaningless")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    """Everything after argument parsing. Raises HoeError for expected failures before the loop."""
+    import cv2
+
+    from runtime.boxes import ExternalBoxes
+    from runtime.draw import draw_frame
+    from runtime.pipeline import Pipeline, PipelineConfig
+    from runtime.video import (AnnotatedVideoWriter, JsonLinesWriter, StreamBrokenError, check_output_path,
+                               open_source)
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # OpenCV: errors only (its own warnings duplicate the messages below)
+    if args.max_frames is not None and args.max_frames < 1:
+        raise HoeError(f"--max-frames must be >= 1, got {args.max_frames}")
+    if args.detect_every < 1:
+        raise HoeError(f"--detect-every must be >= 1, got {args.detect_every}")
+    if args.max_crops is not None and args.max_crops < 1:
+        raise HoeError(f"--max-crops must be >= 1, got {args.max_crops}")
+    if not args.output_json and not args.output_video:
+        print("warning: neither --output-json nor --output-video given: only the summary will be shown",
+              file=sys.stderr)
+    inputs = (args.video, args.model, args.detector, args.boxes)
+    if args.output_json and args.output_json != "-":
+        check_output_path(args.output_json, "JSON output", inputs)
+    if args.output_video:
+        check_output_path(args.output_video, "video output", inputs)
+        if args.output_json and args.output_json != "-" and os.path.abspath(args.output_json) == \
+                os.path.abspath(args.output_video):
+            raise HoeError("--output-json and --output-video name the same file")
+
+    source = open_source(video=args.video, camera=args.camera, images=args.images, fps=args.fps,
+                         prefetch=args.prefetch)
+    writers = []
+    try:
+        info = source.info
+        people = ExternalBoxes(args.boxes) if args.boxes else args.detector
+        config = PipelineConfig(detect_every=args.detect_every, max_crops=args.max_crops,
+                                min_confidence=args.min_confidence, score_thr=args.score_thr,
+                                low_score_thr=min(0.1, args.score_thr), fps=info.fps)
+        pipe = Pipeline(args.model, people, device=args.device, config=config, warn_untrained=False)
+        if not pipe.trained:
+            print(f"warning: {args.model} is an UNTRAINED (random-init) model: its orientations and confidences "
+                  "are meaningless", file=sys.stderr)
+        jsonl = JsonLinesWriter(args.output_json) if args.output_json else None
+        writers.append(jsonl)
+        vout = AnnotatedVideoWriter(args.output_video, info.fps, (info.width, info.height)) \
+            if args.output_video else None
+        writers.append(vout)
+        pipe.warmup((max(info.height, 32), max(info.width, 32)))
+        return _loop(args, source, pipe, jsonl, vout, draw_frame, StreamBrokenError)
+    finally:
+        for w in writers:
+            if w is not None:
+                w.close()
+        source.close()
+
+
+def _loop(args, source, pipe, jsonl, vout, draw_frame, StreamBrokenError) -> int:
+    info = source.info
+    total = info.frame_count
+    if args.max_frames:
+        total = min(total, args.max_frames) if total else args.max_frames
+    progress = _Progress(total, enabled=not args.quiet)
+    stop = _StopFlag()
+    old_handler = None
+    if threading.current_thread() is threading.main_thread():
+        old_handler = signal.signal(signal.SIGINT, stop.handler)
+    timer = pipe.timer
+    frames, status, broken = 0, EXIT_OK, None
+    t_start = time.perf_counter()
+    it = iter(source)
+    try:
+        while not stop.requested and (args.max_frames is None or frames < args.max_frames):
+            t0 = time.perf_counter()
+            try:
+                frame = next(it)
+            except StopIteration:
+                break
+            except StreamBrokenError as e:
+                broken, status = e, EXIT_BROKEN
+                break
+            timer.add("decode", time.perf_counter() - t0)
+            result = pipe.process(frame)
+            if vout is not None:
+                with timer.measure("draw"):
+                    fps_now = progress_fps(progress)
+                    annotated = draw_frame(frame.image, result, fps=fps_now, untrained=not pipe.trained)
+            with timer.measure("write"):
+                if jsonl is not None:
+                    jsonl.write(result)
+                if vout is not None:
+                    vout.write(annotated)
+            frames += 1
+            progress.update(frames, len(pipe.seen_ids))
+    except KeyboardInterrupt:  # a second Ctrl-C, or one outside the main thread's handler
+        stop.requested = True
+    finally:
+        if old_handler is not None:
+            signal.signal(signal.SIGINT, old_handler)
+        progress.finish()
+    wall = time.perf_counter() - t_start
+    if stop.requested:
+        status = EXIT_INTERRUPTED
+    if not args.quiet:
+        print(_summary(pipe, frames, wall, pipe.trained), file=sys.stderr)
+    elif not pipe.trained:
+        print("warning: UNTRAINED MODEL (random-init): the orientations are meaningless", file=sys.stderr)
+    if stop.requested:
+        print(f"interrupted after {frames} frames; outputs closed", file=sys.stderr)
+    if broken is not None:
+        print(f"error: {broken}", file=sys.stderr)
+    return status
+
+
+def progress_fps(progress: _Progress) -> float | None:
+    w = progress.window
+    return (len(w) - 1) / (w[-1] - w[0]) if len(w) > 1 and w[-1] > w[0] else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # FFmpeg's own decoder chatter off (quiet)
+    logging.basicConfig(level=logging.WARNING, format="warning: %(message)s", stream=sys.stderr)
+    try:
+        return run(args)
+    except HoeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:  # during model loading, before the loop
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # --output-json - piped into e.g. head: stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

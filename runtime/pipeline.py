@@ -1,0 +1,251 @@
+"""One object composing the runtime's stages, for ``hoe-infer`` and for a robot's own Python code.
+
+    pipe = Pipeline("parthoe_s.onnx", detector="yolox_nano.onnx", config=PipelineConfig(fps=30))
+    for frame in frames:
+        result = pipe.process(frame)      # FrameResult: one PersonResult per reported track
+
+Per frame:
+1. detect: the YOLOX detector (or the external boxes of this frame index) on every ``detect_every``-th
+   frame; on the frames in between the tracker propagates its tracks (constant-velocity prediction);
+2. track: ``Tracker.update`` / ``propagate``; the smoothers of ``removed_ids`` are dropped;
+3. crop: the reported tracks chosen for estimation this frame (all of them, or ``max_crops`` by
+   round-robin: the tracks whose last estimate is oldest go first, newborn tracks before all) are cut
+   into ONE batch with the estimator's own normalisation;
+4. hoe: ONE model call for the whole batch;
+5. smooth: per track, a TrackSmoother (confidence gate over the last ``gate_window`` estimates + an
+   angle Kalman filter); it is created when the track is first reported and dropped when the tracker
+   removes the track, so an ID never inherits another person's history. A track without an estimate this
+   frame (round-robin skip, invalid box, or lost by the tracker for a while) coasts its Kalman filter,
+   which keeps every filter stepping once per frame (dt = 1 / fps).
+
+Per person flags: ``cut_by_edge`` (the box touches the frame border: partial observation),
+``box_predicted`` (no detection this frame: the box is the tracker's prediction), ``no_estimate_this_frame``
+(no HOE run for this person: ``deg``, ``deg_continuous``, ``confidence`` and ``gated_deg`` are null),
+``coasting`` (``smoothed_deg`` is a prediction with no new measurement), ``below_min_confidence`` (an
+estimate was made but its confidence is under ``min_confidence``).
+
+The detector and HOE sessions share one onnxruntime thread pool (two pools spin against each other on
+2 cores: 79 ms against 45 ms per frame, cpu_feasibility.md section 6). ``timer`` holds the mean time per
+stage. There is no global state: two Pipelines are two independent streams.
+"""
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from runtime.boxes import ExternalBoxes
+from runtime.crop import EDGE_MARGIN_PX, crop_batch
+from runtime.detector import YoloxDetector
+from runtime.errors import HoeError
+from runtime.estimator import HoeEstimator
+from runtime.session import make_session
+from runtime.temporal import TrackSmoother
+from runtime.tracker import Tracker
+from runtime.types import Detections, Frame, FrameResult, PersonResult, Track
+
+STAGES = ("detect", "track", "crop", "hoe", "smooth")
+
+
+@dataclass
+class PipelineConfig:
+    """Settings of one Pipeline. Defaults follow the specs (YOLOX NMS 0.45, ByteTrack thresholds,
+    the paper's gate window of 5)."""
+
+    detect_every: int = 1  # run the detector on every k-th frame; track-propagate in between
+    score_thr: float = 0.5  # a detection at or above this starts or continues a track (ByteTrack high)
+    low_score_thr: float = 0.1  # detections in [low, high) only keep existing tracks alive; detector floor
+    nms_thr: float = 0.45  # detector NMS IoU
+    max_crops: int | None = None  # HOE budget: crops per frame (round-robin across tracks); None = all
+    gate_window: int = 5  # the confidence gate keeps the best of the last N estimates
+    min_confidence: float = 0.0  # estimates below this are never used by the gate
+    fps: float = 10.0  # the source frame rate: the Kalman filters' dt = 1 / fps
+    match_iou: float = 0.3  # tracker IoU for matching
+    max_misses: int = 30  # frames a lost track survives without a detection
+    min_hits: int = 1  # matches before a new track gets its ID
+    kalman_meas_std_deg: float = 10.0  # heading measurement noise at confidence 1 (grows as 1/conf)
+    kalman_accel_std_deg: float = 200.0  # white angular acceleration (deg/s^2): how fast a person may turn
+    kalman_gate_chi2: float | None = None  # e.g. 3.84: damp single-frame front/back flips; None = off
+
+    def __post_init__(self) -> None:
+        if self.detect_every < 1:
+            raise HoeError(f"detect_every must be >= 1, got {self.detect_every}")
+        if self.max_crops is not None and self.max_crops < 1:
+            raise HoeError(f"max_crops must be >= 1 (or None for all persons), got {self.max_crops}")
+        if not self.fps > 0:
+            raise HoeError(f"fps must be > 0, got {self.fps}")
+        if not 0.0 <= self.low_score_thr <= self.score_thr <= 1.0:
+            raise HoeError(f"need 0 <= low_score_thr <= score_thr <= 1, got {self.low_score_thr}, "
+                           f"{self.score_thr}")
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise HoeError(f"min_confidence must be in [0, 1], got {self.min_confidence}")
+
+
+@dataclass
+class StageTimer:
+    """Accumulated wall time per stage: mean milliseconds per call and the number of calls."""
+
+    total_s: dict[str, float] = field(default_factory=dict)
+    count: dict[str, int] = field(default_factory=dict)
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.total_s[stage] = self.total_s.get(stage, 0.0) + seconds
+        self.count[stage] = self.count.get(stage, 0) + 1
+
+    @contextmanager
+    def measure(self, stage: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.add(stage, time.perf_counter() - t0)
+
+    def mean_ms(self, stage: str) -> float:
+        n = self.count.get(stage, 0)
+        return 1000.0 * self.total_s[stage] / n if n else 0.0
+
+    def summary(self) -> dict[str, tuple[float, int]]:
+        """{stage: (mean ms per call, calls)} in the order the stages were first timed."""
+        return {s: (self.mean_ms(s), self.count[s]) for s in self.total_s}
+
+    def reset(self) -> None:
+        self.total_s.clear()
+        self.count.clear()
+
+
+def cut_by_edge(box, frame_hw: tuple[int, int], margin: float = EDGE_MARGIN_PX) -> bool:
+    """The same rule as runtime.crop.crop_batch: the box touches or crosses the frame border."""
+    h, w = frame_hw
+    x1, y1, x2, y2 = (float(v) for v in box)
+    return x1 <= margin or y1 <= margin or x2 >= w - 1 - margin or y2 >= h - 1 - margin
+
+
+def choose_round_robin(track_ids: list[int], last_estimated: dict[int, int], budget: int | None) -> list[int]:
+    """The ids to estimate this frame: all when they fit the budget, else the ``budget`` ids whose last
+    estimate is oldest (never-estimated ids first, ties by id). With P persons and budget B every person
+    is estimated once every ceil(P / B) frames."""
+    if budget is None or len(track_ids) <= budget:
+        return list(track_ids)
+    order = sorted(track_ids, key=lambda i: (last_estimated.get(i, -1), i))
+    return sorted(order[:budget])
+
+
+class Pipeline:
+    """Detector (or external boxes) -> tracker -> batched crops -> HOE -> per-track smoothing."""
+
+    def __init__(self, hoe_model: str | Path, detector: str | Path | ExternalBoxes | YoloxDetector,
+                 device: str = "cpu", config: PipelineConfig | None = None, warn_untrained: bool = True):
+        self.config = config or PipelineConfig()
+        c = self.config
+        self.device = device
+        self.estimator = HoeEstimator(hoe_model, device=device, shared_pool=True, warn_untrained=warn_untrained)
+        if isinstance(detector, (ExternalBoxes, YoloxDetector)):
+            self.detector = detector
+        elif detector is None:
+            raise HoeError("a person source is needed: a YOLOX detector model (--detector) or a boxes file "
+                           "(--boxes)")
+        else:
+            session = make_session(detector, device, shared_pool=True)
+            self.detector = YoloxDetector(detector, score_thr=c.low_score_thr, nms_thr=c.nms_thr, device=device,
+                                          session=session)
+        self.tracker = Tracker(high_thr=c.score_thr, low_thr=c.low_score_thr, match_iou=c.match_iou,
+                               max_misses=c.max_misses, min_hits=c.min_hits)
+        self._normalizer = self.estimator.normalizer()
+        self._smoothers: dict[int, TrackSmoother] = {}
+        self._last_estimated: dict[int, int] = {}
+        self.timer = StageTimer()
+        self.frames = 0  # frames processed
+        self.hoe_calls = 0  # model calls made (at most one per frame)
+        self.crops = 0  # crops estimated
+        self.seen_ids: set[int] = set()  # every track id reported so far
+
+    @property
+    def trained(self) -> bool:
+        """False for a random-init model: its orientations are meaningless."""
+        return self.estimator.meta.trained
+
+    @property
+    def uses_detector(self) -> bool:
+        return isinstance(self.detector, YoloxDetector)
+
+    def warmup(self, frame_hw: tuple[int, int] = (480, 640), runs: int = 2) -> None:
+        """Run each model a few times on blank input (the first onnxruntime runs are slow), then clear
+        the timers. Touches no tracking state."""
+        h, w = self.estimator.input_hw
+        for _ in range(runs):
+            if self.uses_detector:
+                self.detector(np.zeros((*frame_hw, 3), np.uint8))
+            self.estimator.infer(np.zeros((1, 3, h, w), np.float32))
+
+    def _detections(self, frame: Frame) -> Detections:
+        if isinstance(self.detector, ExternalBoxes):
+            return self.detector.for_frame(frame.index)
+        return self.detector.detect(frame.image)
+
+    def process(self, frame: Frame) -> FrameResult:
+        """Run every stage on one frame and return its result (an empty person list is valid)."""
+        c, timer = self.config, self.timer
+        run_detector = self.frames % c.detect_every == 0
+        if run_detector:
+            with timer.measure("detect"):
+                dets = self._detections(frame)
+        with timer.measure("track"):
+            tracks: list[Track] = self.tracker.update(dets) if run_detector else self.tracker.propagate()
+            for tid in self.tracker.removed_ids:
+                self._smoothers.pop(tid, None)
+                self._last_estimated.pop(tid, None)
+
+        with timer.measure("crop"):
+            chosen = set(choose_round_robin([t.id for t in tracks], self._last_estimated, c.max_crops))
+            to_crop = [t for t in tracks if t.id in chosen]
+            batch = crop_batch(frame.image, np.array([t.box for t in to_crop], np.float32).reshape(-1, 4),
+                               self._normalizer)
+        estimates = {}
+        if len(batch.kept):
+            with timer.measure("hoe"):
+                ests = self.estimator.estimate(batch.images)
+            self.hoe_calls += 1
+            self.crops += len(ests)
+            for k, est in zip(batch.kept, ests):
+                estimates[to_crop[int(k)].id] = est
+
+        with timer.measure("smooth"):
+            persons = [self._person(t, estimates.get(t.id), frame) for t in tracks]
+            reported = {t.id for t in tracks}
+            for tid, smoother in self._smoothers.items():  # lost (unreported) tracks: keep time moving
+                if tid not in reported:
+                    smoother.coast()
+        self.frames += 1
+        self.seen_ids.update(reported)
+        return FrameResult(frame=frame.index, time_s=frame.time_s, persons=persons)
+
+    def _person(self, track: Track, est, frame: Frame) -> PersonResult:
+        c = self.config
+        smoother = self._smoothers.get(track.id)
+        if smoother is None:
+            smoother = TrackSmoother(window=c.gate_window, min_confidence=c.min_confidence, dt=1.0 / c.fps,
+                                     meas_std_deg=c.kalman_meas_std_deg, accel_std_deg=c.kalman_accel_std_deg,
+                                     gate_chi2=c.kalman_gate_chi2)
+            self._smoothers[track.id] = smoother
+        cut = cut_by_edge(track.box, frame.image.shape[:2])
+        flags = ["cut_by_edge"] if cut else []
+        if track.misses > 0:
+            flags.append("box_predicted")
+        p = PersonResult(id=track.id, box=tuple(float(v) for v in track.box), score=float(track.score),
+                         cut_by_edge=cut, flags=flags)
+        if est is None:
+            p.smoothed_deg = smoother.coast()
+            flags += ["no_estimate_this_frame", "coasting"]
+            return p
+        self._last_estimated[track.id] = self.frames
+        p.deg, p.deg_continuous, p.confidence = est.deg, est.deg_continuous, est.confidence
+        if est.confidence < c.min_confidence:
+            flags.append("below_min_confidence")
+        # the gate sees the continuous angle: it is stable between bins and across 355/0 (estimator doc)
+        p.gated_deg, p.smoothed_deg = smoother.update(est.deg_continuous, est.confidence)
+        if p.gated_deg is None:
+            flags.append("coasting")
+        return p

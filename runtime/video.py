@@ -1,0 +1,401 @@
+"""Frame sources (video file, camera, image folder) and the two outputs (JSON lines, annotated video).
+
+Sources yield ``runtime.types.Frame`` (BGR uint8, 0-based index, timestamp in seconds):
+- a video file: every frame, in order, timestamp = index / container FPS;
+- a camera: timestamp from the wall clock since the first frame;
+- an image folder: the images sorted by name, timestamp = index / ``fps`` (default 10).
+
+What OpenCV 5.1 (FFmpeg backend) does with bad files, measured, and how each case is reported:
+- a missing path, a directory, an unreadable file: checked before OpenCV sees it;
+- a file that is not a video, a 0-byte file, an .mp4 written without frames, and an .mp4 cut short (its
+  ``moov`` index sits at the end, so a truncated file loses it): ``VideoCapture`` does not open. The
+  message then says what the first bytes look like (MP4/AVI/Matroska container or not a video at all);
+- an .avi with no frames opens and declares 0 frames: an empty video;
+- an .avi cut short or corrupted in the middle opens, declares its full frame count in the header and
+  then ``read()`` fails early. A read failure before the declared count (less a 1-frame tolerance for
+  containers whose count is estimated from the duration) is a broken stream: ``StreamBrokenError`` is
+  raised after the frames read so far were yielded, so every output already written stays valid.
+
+The optional reader thread (``prefetch=True``) decodes ahead into a small bounded queue so decoding
+overlaps inference. Decoding vtest.avi (768x576 MPEG-4) costs ~0.6 ms a frame against >50 ms of inference,
+so it buys little on 2 cores (see bench numbers in the runtime note); it is off by default. For a camera
+the thread keeps only the newest frame (a live stream must not lag behind when inference is slower).
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Iterator
+
+import cv2
+import numpy as np
+
+from runtime.errors import HoeError
+from runtime.types import Frame, FrameResult
+
+IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+DEFAULT_IMAGE_FPS = 10.0
+DEFAULT_CAMERA_FPS = 30.0
+FRAME_COUNT_TOLERANCE = 1  # frames; a container whose count is estimated from its duration may be off by one
+
+
+class StreamBrokenError(HoeError):
+    """The source stopped delivering frames before its end. Frames before ``frame_index`` were yielded."""
+
+    def __init__(self, message: str, frame_index: int):
+        super().__init__(message)
+        self.frame_index = frame_index
+
+
+@dataclass(frozen=True)
+class SourceInfo:
+    """What is known about a source before its first frame is read."""
+
+    kind: str  # "video" | "camera" | "images"
+    name: str  # path or "camera N"
+    fps: float  # frames per second used for timestamps and the filters' dt
+    width: int
+    height: int
+    frame_count: int | None  # declared number of frames (None when unknown, e.g. a camera)
+
+
+def _sniff_container(path: Path) -> str:
+    """A few bytes of the file's start -> what kind of file it seems to be (for error messages only)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+    except OSError:
+        return "unreadable"
+    if not head:
+        return "empty (0 bytes)"
+    if head[4:8] == b"ftyp":
+        return "an MP4/MOV container"
+    if head[:4] == b"RIFF" and head[8:12] == b"AVI ":
+        return "an AVI container"
+    if head[:4] == b"\x1a\x45\xdf\xa3":
+        return "a Matroska/WebM container"
+    return "not a video file"
+
+
+def _check_readable_file(path: Path, what: str) -> None:
+    if not path.exists():
+        raise HoeError(f"{what} not found: {path}")
+    if path.is_dir():
+        raise HoeError(f"{path} is a directory, not a {what} file (use --images DIR for a folder of images)")
+    if not os.access(path, os.R_OK):
+        raise HoeError(f"cannot read {what} {path}: permission denied")
+
+
+class VideoFileSource:
+    """Every frame of a video file, in order. See the module docstring for the error cases."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        _check_readable_file(self.path, "video")
+        self._cap = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG)
+        if not self._cap.isOpened():
+            kind = _sniff_container(self.path)
+            if kind == "not a video file" or kind.startswith("empty"):
+                raise HoeError(f"{self.path} is {kind}; expected a video such as .mp4 or .avi")
+            raise HoeError(f"{self.path} is {kind} but OpenCV could not open a video stream in it: it holds no "
+                           "frames, is truncated (an .mp4 cut short loses its index) or uses an unsupported codec")
+        fps = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        if not np.isfinite(fps) or fps <= 0 or fps > 1000:
+            fps = DEFAULT_CAMERA_FPS
+        count = self._cap.get(cv2.CAP_PROP_FRAME_COUNT)
+        count = int(count) if np.isfinite(count) and 0 <= count < 1e9 else None
+        w = int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+        h = int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        self.info = SourceInfo("video", str(self.path), fps, w, h, count)
+        if count == 0:
+            self.close()
+            raise HoeError(f"{self.path} is an empty video (0 frames)")
+
+    def __iter__(self) -> Iterator[Frame]:
+        index = 0
+        declared = self.info.frame_count
+        while True:
+            ok, image = self._cap.read()
+            if not ok or image is None:
+                break
+            yield Frame(image=_as_bgr(image), index=index, time_s=index / self.info.fps)
+            index += 1
+        if index == 0:
+            raise HoeError(f"{self.path}: no frame could be decoded (empty, corrupt, or a codec OpenCV lacks)")
+        if declared is not None and index < declared - FRAME_COUNT_TOLERANCE:
+            raise StreamBrokenError(f"{self.path}: the stream broke at frame {index} of {declared} (the file is "
+                                    f"truncated or corrupt); frames 0-{index - 1} were processed", index)
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+class CameraSource:
+    """Frames of a live camera (OpenCV device index). Timestamps from the wall clock."""
+
+    def __init__(self, index: int, fps: float | None = None):
+        self.index = int(index)
+        self._cap = cv2.VideoCapture(self.index)
+        if not self._cap.isOpened():
+            raise HoeError(f"camera {self.index} could not be opened (no such device, or it is busy)")
+        try:  # a small driver buffer keeps a slow consumer close to real time (works on V4L2)
+            self._cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+        except cv2.error:
+            pass
+        cam_fps = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        fps = fps or (cam_fps if np.isfinite(cam_fps) and 0 < cam_fps < 1000 else DEFAULT_CAMERA_FPS)
+        w = int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+        h = int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        self.info = SourceInfo("camera", f"camera {self.index}", float(fps), w, h, None)
+
+    def __iter__(self) -> Iterator[Frame]:
+        index, t0 = 0, None
+        while True:
+            ok, image = self._cap.read()
+            if not ok or image is None:
+                raise StreamBrokenError(f"camera {self.index} stopped delivering frames at frame {index}", index)
+            now = time.monotonic()
+            t0 = now if t0 is None else t0
+            yield Frame(image=_as_bgr(image), index=index, time_s=now - t0)
+            index += 1
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+class ImageFolderSource:
+    """The images of a folder, sorted by file name, one frame each."""
+
+    def __init__(self, folder: str | Path, fps: float | None = None):
+        self.folder = Path(folder)
+        if not self.folder.exists():
+            raise HoeError(f"image folder not found: {self.folder}")
+        if not self.folder.is_dir():
+            raise HoeError(f"{self.folder} is not a folder (use --video for a video file)")
+        self.paths = sorted(p for p in self.folder.iterdir()
+                            if p.suffix.lower() in IMAGE_EXTENSIONS and p.is_file())
+        if not self.paths:
+            raise HoeError(f"no images ({' '.join(IMAGE_EXTENSIONS)}) in {self.folder}")
+        first = self._read(self.paths[0], 0)
+        self._first = first
+        fps = float(fps or DEFAULT_IMAGE_FPS)
+        self.info = SourceInfo("images", str(self.folder), fps, first.shape[1], first.shape[0], len(self.paths))
+
+    def _read(self, path: Path, index: int) -> np.ndarray:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise StreamBrokenError(f"{path} could not be read as an image (frame {index}); fix or remove it",
+                                    index)
+        return image
+
+    def __iter__(self) -> Iterator[Frame]:
+        for index, path in enumerate(self.paths):
+            image = self._first if index == 0 else self._read(path, index)
+            yield Frame(image=_as_bgr(image), index=index, time_s=index / self.info.fps)
+
+    def close(self) -> None:
+        self._first = None
+
+
+def _as_bgr(image: np.ndarray) -> np.ndarray:
+    """Grey or BGRA frames (some cameras / PNGs) -> BGR uint8."""
+    if image.dtype != np.uint8:
+        image = cv2.convertScaleAbs(image, alpha=255.0 / max(float(image.max()), 1.0))
+    if image.ndim == 2:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    if image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    return image
+
+
+class PrefetchSource:
+    """Runs a source's iteration on a reader thread, ``depth`` frames ahead (decode overlaps inference).
+
+    Frames and the source's final exception reach the consumer in order. ``latest_only`` (cameras) keeps
+    only the newest frame instead of queueing, so a slow consumer never lags behind a live stream.
+    """
+
+    _END = object()
+
+    def __init__(self, source, depth: int = 4, latest_only: bool = False):
+        self.source = source
+        self.info = source.info
+        self._q: queue.Queue = queue.Queue(maxsize=1 if latest_only else max(1, depth))
+        self._latest_only = latest_only
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _put(self, item) -> bool:
+        while not self._stop.is_set():
+            if self._latest_only and isinstance(item, Frame):
+                try:
+                    self._q.get_nowait()  # drop the stale frame
+                except queue.Empty:
+                    pass
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self) -> None:
+        try:
+            for frame in self.source:
+                if not self._put(frame):
+                    return
+            self._put(self._END)
+        except BaseException as e:  # handed to the consumer, which re-raises it in its own thread
+            self._put(e)
+
+    def __iter__(self) -> Iterator[Frame]:
+        self._thread = threading.Thread(target=self._run, name="frame-reader", daemon=True)
+        self._thread.start()
+        while True:
+            item = self._q.get()
+            if item is self._END:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.source.close()
+
+
+def open_source(video: str | Path | None = None, camera: int | None = None, images: str | Path | None = None,
+                fps: float | None = None, prefetch: bool = False, prefetch_depth: int = 4):
+    """Open exactly one of a video file, a camera index or an image folder.
+
+    ``fps`` overrides the timestamp rate of an image folder or a camera (a video file uses its container
+    FPS). Returns an iterable of Frames with ``.info`` (SourceInfo) and ``.close()``; use it in a
+    ``with`` block or close it. Raises HoeError for every user-fixable problem (see the module docstring).
+    """
+    given = [v is not None for v in (video, camera, images)]
+    if sum(given) != 1:
+        raise HoeError("give exactly one source: --video PATH, --camera N or --images DIR")
+    if video is not None:
+        src = VideoFileSource(video)
+    elif camera is not None:
+        src = CameraSource(camera, fps)
+    else:
+        src = ImageFolderSource(images, fps)
+    if prefetch:
+        return _Closing(PrefetchSource(src, prefetch_depth, latest_only=camera is not None))
+    return _Closing(src)
+
+
+class _Closing:
+    """Adds the context-manager protocol to a source, so ``with open_source(...) as frames`` closes it."""
+
+    def __init__(self, source):
+        self.source = source
+        self.info: SourceInfo = source.info
+
+    def __iter__(self) -> Iterator[Frame]:
+        return iter(self.source)
+
+    def close(self) -> None:
+        self.source.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+
+
+def check_output_path(path: str | Path, what: str, inputs: tuple = ()) -> Path:
+    """Fail before any processing if ``path`` cannot be written (missing folder, a directory, no permission,
+    or the same file as an input, which writing would destroy)."""
+    p = Path(path)
+    if p.is_dir():
+        raise HoeError(f"{what} {p} is a directory; give a file path")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise HoeError(f"cannot write {what} {p}: folder {parent} does not exist")
+    if p.exists() and not os.access(p, os.W_OK) or not p.exists() and not os.access(parent, os.W_OK):
+        raise HoeError(f"cannot write {what} {p}: permission denied")
+    for other in inputs:
+        if other is not None and p.exists() and Path(other).exists() and os.path.samefile(p, other):
+            raise HoeError(f"{what} {p} is the same file as the input {other}; choose another output path")
+    return p
+
+
+class JsonLinesWriter:
+    """One JSON object per frame (``FrameResult.to_json()``), each line flushed as soon as it is written,
+    so an interrupted run leaves a file whose every line is complete. ``"-"`` writes to stdout."""
+
+    def __init__(self, path: str | Path):
+        self.path = str(path)
+        self._own = self.path != "-"
+        if self._own:
+            check_output_path(self.path, "JSON output")
+            try:
+                self._f: IO[str] = open(self.path, "w", encoding="utf-8")
+            except OSError as e:
+                raise HoeError(f"cannot write JSON output {self.path}: {e.strerror}") from None
+        else:
+            self._f = sys.stdout
+        self.lines = 0
+
+    def write(self, result: FrameResult) -> None:
+        # allow_nan=False: NaN is not JSON; a NaN here is a bug upstream and must not produce an invalid file
+        self._f.write(json.dumps(result.to_json(), allow_nan=False, separators=(",", ":")) + "\n")
+        self._f.flush()
+        self.lines += 1
+
+    def close(self) -> None:
+        if self._own and not self._f.closed:
+            self._f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class AnnotatedVideoWriter:
+    """An mp4v video of the annotated frames. Frames of another size are resized to the first one
+    (cv2.VideoWriter silently drops frames whose size differs)."""
+
+    FOURCC = "mp4v"
+
+    def __init__(self, path: str | Path, fps: float, size_wh: tuple[int, int]):
+        self.path = check_output_path(path, "video output")
+        self.size = (int(size_wh[0]), int(size_wh[1]))
+        if self.size[0] <= 0 or self.size[1] <= 0:
+            raise HoeError(f"cannot write video output {self.path}: the source reports no frame size")
+        self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*self.FOURCC), float(fps), self.size)
+        if not self._w.isOpened():
+            raise HoeError(f"cannot open {self.path} for writing an {self.FOURCC} video (use a .mp4, .avi or "
+                           ".mov name in a writable folder)")
+        self.frames = 0
+
+    def write(self, image_bgr: np.ndarray) -> None:
+        if (image_bgr.shape[1], image_bgr.shape[0]) != self.size:
+            image_bgr = cv2.resize(image_bgr, self.size, interpolation=cv2.INTER_AREA)
+        self._w.write(image_bgr)
+        self.frames += 1
+
+    def close(self) -> None:
+        self._w.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
