@@ -371,3 +371,33 @@ def test_cli_missing_image_and_non_hoe_model(tiny, tmp_path, capsys):
     assert accuracy_main(args) != 0
     err = capsys.readouterr().err
     assert err.startswith("error:") and len(err.strip().splitlines()) == 1
+
+
+def test_cli_on_the_synthetic_set_protocols_agree(tmp_path, tiny, capsys):
+    """export.synthetic's writer -> this command: a sample eligible for the lower-body crop gets the same
+    crop (so the same outputs) under ``reference`` and ``lower-body``; the rest get the ``full`` crop."""
+    from export.synthetic import generate_dataset
+
+    root = generate_dataset(tmp_path / "syn", count=10, seed=3)
+    reports = {}
+    for protocol in ("full", "lower-body", "reference"):
+        args = ["--images", str(root / "images"), "--wholebody", str(root / "wholebody.json"),
+                "--orientation", str(root / "orientation.json"), "--model", str(tiny["model"]),
+                "--protocol", protocol, "--report", str(tmp_path / f"{protocol}.json"), "--no-progress"]
+        assert accuracy_main(args) == 0
+        reports[protocol] = {r["key"]: r for r in json.loads((tmp_path / f"{protocol}.json").read_text())["samples"]}
+    capsys.readouterr()
+    # eligibility by hand from the written annotations (spec §3 step 4)
+    wb = json.loads((root / "wholebody.json").read_text())
+    eligible = set()
+    for a in wb["annotations"]:
+        v = np.array(a["keypoints"] + a["foot_kpts"], float).reshape(23, 3)[:, 2] > 0
+        if v[:17].sum() > 8 and v[11:17].sum() >= 3:
+            eligible.add(f"{a['image_id']}_{a['id']}")
+    assert len(reports["full"]) == 10 and 0 < len(eligible) < 10  # both crop kinds occur
+    assert set(reports["lower-body"]) == eligible
+    for key, row in reports["reference"].items():
+        twin = reports["lower-body"][key] if key in eligible else reports["full"][key]
+        assert row["lower_body"] == (key in eligible)
+        assert row["confidence"] == pytest.approx(twin["confidence"], abs=1e-6)
+        assert row["max_prob"] == pytest.approx(twin["max_prob"], abs=1e-6)
