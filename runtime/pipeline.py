@@ -25,8 +25,13 @@ Per person flags: ``cut_by_edge`` (the box touches the frame border: partial obs
 estimate was made but its confidence is under ``min_confidence``).
 
 The detector and HOE sessions share one onnxruntime thread pool (two pools spin against each other on
-2 cores: 79 ms against 45 ms per frame, cpu_feasibility.md section 6). ``timer`` holds the mean time per
-stage. There is no global state: two Pipelines are two independent streams.
+2 cores: 79 ms against 45 ms per frame, cpu_feasibility.md section 6). Caveat (onnxruntime 1.32): that
+pool is process-wide, and once it exists every later session of the process must use it too: a session
+made afterwards with its own threads fails ("use_per_session_threads must be false when using a global
+thread pool"). Code that builds its own sessions next to a Pipeline either builds them with
+``runtime.session.session_options(shared_pool=True)`` or sets ``PipelineConfig(shared_pool=False)``.
+``timer`` holds the mean time per stage. Apart from that pool there is no global state: two Pipelines
+are two independent streams.
 """
 from __future__ import annotations
 
@@ -69,6 +74,7 @@ class PipelineConfig:
     kalman_meas_std_deg: float = 10.0  # heading measurement noise at confidence 1 (grows as 1/conf)
     kalman_accel_std_deg: float = 200.0  # white angular acceleration (deg/s^2): how fast a person may turn
     kalman_gate_chi2: float | None = None  # e.g. 3.84: damp single-frame front/back flips; None = off
+    shared_pool: bool = True  # detector + HOE on onnxruntime's process-wide thread pool (see the caveat)
 
     def __post_init__(self) -> None:
         if self.detect_every < 1:
@@ -141,14 +147,15 @@ class Pipeline:
         self.config = config or PipelineConfig()
         c = self.config
         self.device = device
-        self.estimator = HoeEstimator(hoe_model, device=device, shared_pool=True, warn_untrained=warn_untrained)
+        self.estimator = HoeEstimator(hoe_model, device=device, shared_pool=c.shared_pool,
+                                      warn_untrained=warn_untrained)
         if isinstance(detector, (ExternalBoxes, YoloxDetector)):
             self.detector = detector
         elif detector is None:
             raise HoeError("a person source is needed: a YOLOX detector model (--detector) or a boxes file "
                            "(--boxes)")
         else:
-            session = make_session(detector, device, shared_pool=True)
+            session = make_session(detector, device, shared_pool=c.shared_pool)
             self.detector = YoloxDetector(detector, score_thr=c.low_score_thr, nms_thr=c.nms_thr, device=device,
                                           session=session)
         self.tracker = Tracker(high_thr=c.score_thr, low_thr=c.low_score_thr, match_iou=c.match_iou,

@@ -1,0 +1,222 @@
+"""Pipeline composition: one batched HOE call per frame, round-robin budget, per-track smoothers,
+skipped detection frames, shared thread pool, wrong model kinds. Uses a random-init tiny model.
+
+In-process Pipelines here use ``shared_pool=False``: onnxruntime's global pool is process-wide and, once
+made, breaks every later per-session-threads session of the pytest process (other test files). The
+shared pool itself runs end to end in the CLI tests (subprocesses)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import runtime.estimator
+import runtime.pipeline
+from conftest import STUB_PERSON_BOX, small_video_frame
+from runtime.boxes import ExternalBoxes
+from runtime.crop import crop_batch
+from runtime.errors import HoeError
+from runtime.estimator import HoeEstimator
+from runtime.pipeline import Pipeline, PipelineConfig, StageTimer, choose_round_robin, cut_by_edge
+from runtime.types import Frame
+
+THREE = [[20, 40, 80, 200], [120, 30, 180, 210], [220, 50, 290, 220]]  # static, far apart (IoU 0)
+
+
+def frames_of(n, hw=(240, 320)):
+    """n frames with three differently coloured rectangles at THREE (so their crops differ)."""
+    out = []
+    for i in range(n):
+        img = np.full((*hw, 3), 50, np.uint8)
+        for k, (x1, y1, x2, y2) in enumerate(THREE):
+            img[y1:y2, x1:x2] = (60 + 70 * k, 200 - 60 * k, 90 + 40 * k)
+        out.append(Frame(image=img, index=i, time_s=i / 10))
+    return out
+
+
+def boxes_file(tmp_path, per_frame: dict[int, list]) -> ExternalBoxes:
+    path = tmp_path / "boxes.jsonl"
+    path.write_text("".join(json.dumps({"frame": i, "boxes": b}) + "\n" for i, b in per_frame.items()))
+    return ExternalBoxes(path)
+
+
+def cfg(**kw) -> PipelineConfig:
+    return PipelineConfig(shared_pool=False, **kw)
+
+
+class CountingSession:
+    """Wraps an onnxruntime session and records the batch size of every run() call."""
+
+    def __init__(self, session):
+        self.session = session
+        self.batches: list[int] = []
+
+    def run(self, outputs, feeds):
+        self.batches.append(int(next(iter(feeds.values())).shape[0]))
+        return self.session.run(outputs, feeds)
+
+    def __getattr__(self, name):
+        return getattr(self.session, name)
+
+
+# ------------------------------------------------------------------------------------------ pure helpers
+
+
+def test_stage_timer_means():
+    t = StageTimer()
+    t.add("hoe", 0.010)
+    t.add("hoe", 0.030)
+    t.add("detect", 0.005)
+    assert t.mean_ms("hoe") == pytest.approx(20.0) and t.count["hoe"] == 2
+    assert t.summary() == {"hoe": (pytest.approx(20.0), 2), "detect": (pytest.approx(5.0), 1)}
+    assert t.mean_ms("never") == 0.0
+    t.reset()
+    assert t.summary() == {}
+
+
+def test_round_robin_choice_by_hand():
+    last: dict[int, int] = {}
+    picks = []
+    for frame in range(6):
+        (chosen,) = choose_round_robin([1, 2, 3], last, 1)
+        last[chosen] = frame
+        picks.append(chosen)
+    assert picks == [1, 2, 3, 1, 2, 3]
+    # a newborn id goes before every id that already had an estimate
+    assert choose_round_robin([1, 2, 3, 9], {1: 4, 2: 3, 3: 5}, 2) == [2, 9]
+    assert choose_round_robin([4, 5], {}, None) == [4, 5]
+    assert choose_round_robin([4, 5], {}, 3) == [4, 5]
+
+
+def test_cut_by_edge_rule():
+    hw = (240, 320)  # margin 2 px: x1 <= 2, y1 <= 2, x2 >= 317, y2 >= 237
+    assert not cut_by_edge((3, 3, 316, 236), hw)
+    assert cut_by_edge((2, 50, 100, 100), hw) and cut_by_edge((50, 50, 317, 100), hw)
+    assert cut_by_edge((50, -10, 100, 100), hw) and cut_by_edge((50, 50, 100, 237), hw)
+
+
+def test_config_validation():
+    with pytest.raises(HoeError, match="detect_every"):
+        PipelineConfig(detect_every=0)
+    with pytest.raises(HoeError, match="max_crops"):
+        PipelineConfig(max_crops=0)
+
+
+# ------------------------------------------------------------------------------------------ with a model
+
+
+def test_one_batched_hoe_call_per_frame_matching_single_crops(hoe_model_tiny, tmp_path):
+    frames = frames_of(3)
+    boxes = boxes_file(tmp_path, {0: THREE, 1: THREE, 2: []})
+    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(fps=10), warn_untrained=False)
+    counter = CountingSession(pipe.estimator.session)
+    pipe.estimator.session = counter
+    results = [pipe.process(f) for f in frames]
+    assert counter.batches == [3, 3]  # one call per frame with persons, all persons in it; none when empty
+    assert results[2].persons == [] and pipe.hoe_calls == 2 and pipe.crops == 6
+    # second formulation: each box cropped and estimated on its own, by a separate estimator
+    ref = HoeEstimator(hoe_model_tiny, warn_untrained=False)
+    by_id = {p.id: p for p in results[0].persons}
+    assert sorted(by_id) == [1, 2, 3]
+    confs = []
+    for tid, box in zip((1, 2, 3), THREE):  # boxes have equal scores: tracker IDs follow the file order
+        single = crop_batch(frames[0].image, np.array([box], np.float32), ref.normalizer())
+        (est,) = ref.estimate(single.images)
+        p = by_id[tid]
+        assert p.box == tuple(float(v) for v in box)
+        assert p.confidence == pytest.approx(est.confidence, abs=1e-5)
+        assert p.deg == est.deg and p.deg_continuous == pytest.approx(est.deg_continuous, abs=1e-3)
+        assert p.gated_deg == pytest.approx(est.deg_continuous, abs=1e-3)  # first estimate: the gate's pick
+        assert p.smoothed_deg == pytest.approx(est.deg_continuous, abs=1e-3)  # a new Kalman starts at it
+        confs.append(est.confidence)
+    assert len({round(c, 6) for c in confs}) == 3  # the crops really differ, so a mix-up would show
+
+
+def test_round_robin_budget_one_with_three_persons(hoe_model_tiny, tmp_path):
+    n = 9
+    boxes = boxes_file(tmp_path, {i: THREE for i in range(n)})
+    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(max_crops=1, fps=10), warn_untrained=False)
+    counter = CountingSession(pipe.estimator.session)
+    pipe.estimator.session = counter
+    results = [pipe.process(f) for f in frames_of(n)]
+    assert counter.batches == [1] * n
+    for i, r in enumerate(results):
+        assert [p.id for p in r.persons] == [1, 2, 3]
+        for p in r.persons:
+            estimated = (i - (p.id - 1)) % 3 == 0  # person k is estimated on frames k-1, k+2, k+5, ...
+            if estimated:
+                assert p.deg is not None and p.confidence is not None and p.gated_deg is not None
+                assert "no_estimate_this_frame" not in p.flags
+            else:
+                assert p.deg is None and p.deg_continuous is None and p.confidence is None and p.gated_deg is None
+                assert "no_estimate_this_frame" in p.flags and "coasting" in p.flags
+                first_estimate_frame = p.id - 1
+                assert (p.smoothed_deg is None) == (i < first_estimate_frame)
+            assert p.smoothed_deg is None or 0.0 <= p.smoothed_deg < 360.0
+
+
+def test_smoother_dropped_with_the_track_and_a_new_id_starts_fresh(hoe_model_tiny, tmp_path):
+    box = THREE[1]
+    per_frame = {0: [box], 1: [box], 2: [box], 6: [box], 7: [box]}  # gone for frames 3-5
+    pipe = Pipeline(hoe_model_tiny, boxes_file(tmp_path, per_frame),
+                    config=cfg(max_misses=2, fps=10), warn_untrained=False)
+    results = [pipe.process(f) for f in frames_of(8)]
+    assert [p.id for p in results[2].persons] == [1]
+    assert all(r.persons == [] for r in results[3:6])
+    assert 1 not in pipe._smoothers  # removed after more than max_misses frames
+    (p,) = results[6].persons
+    assert p.id == 2  # never reused
+    assert p.smoothed_deg == pytest.approx(p.deg_continuous, abs=1e-3)  # no history inherited from id 1
+    assert set(pipe._smoothers) == {2} and pipe.seen_ids == {1, 2}
+
+
+def test_detect_every_k_propagates_in_between(hoe_model_tiny, tmp_path):
+    boxes = boxes_file(tmp_path, {i: [THREE[0]] for i in range(7)})
+    calls = []
+    orig = boxes.for_frame
+    boxes.for_frame = lambda i: (calls.append(i), orig(i))[1]
+    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(detect_every=3, fps=10), warn_untrained=False)
+    results = [pipe.process(f) for f in frames_of(7)]
+    assert calls == [0, 3, 6]
+    for i, r in enumerate(results):
+        (p,) = r.persons
+        assert p.id == 1 and p.deg is not None  # the propagated box is still estimated
+        assert ("box_predicted" in p.flags) == (i % 3 != 0)
+    assert pipe.timer.count["detect"] == 3 and pipe.timer.count["track"] == 7
+
+
+def test_cut_by_edge_flag(hoe_model_tiny, tmp_path):
+    boxes = boxes_file(tmp_path, {0: [[0, 50, 60, 200], [120, 30, 180, 210]]})
+    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(), warn_untrained=False)
+    r = pipe.process(frames_of(1)[0])
+    flags = {tuple(p.box): (p.cut_by_edge, "cut_by_edge" in p.flags) for p in r.persons}
+    assert flags == {(0.0, 50.0, 60.0, 200.0): (True, True), (120.0, 30.0, 180.0, 210.0): (False, False)}
+
+
+def test_yolox_stub_detector_and_shared_pool(hoe_model_tiny, yolox_stub_model, monkeypatch):
+    seen = []
+    real_est, real_pipe = runtime.estimator.make_session, runtime.pipeline.make_session
+
+    def spy(real):  # records what the Pipeline asks for, builds a per-session pool (see module doc)
+        def make(path, device="cpu", shared_pool=False, **kw):
+            seen.append((str(path), shared_pool))
+            return real(path, device, shared_pool=False, **kw)
+        return make
+
+    monkeypatch.setattr(runtime.estimator, "make_session", spy(real_est))
+    monkeypatch.setattr(runtime.pipeline, "make_session", spy(real_pipe))
+    pipe = Pipeline(hoe_model_tiny, yolox_stub_model, config=PipelineConfig(), warn_untrained=False)
+    assert sorted(seen) == sorted([(str(hoe_model_tiny), True), (str(yolox_stub_model), True)])
+    r = pipe.process(Frame(image=small_video_frame(0), index=0, time_s=0.0))
+    (p,) = r.persons
+    assert p.box == pytest.approx(STUB_PERSON_BOX[:4], abs=0.05) and p.score == pytest.approx(0.9, abs=1e-3)
+    assert not pipe.trained
+
+
+def test_wrong_model_kinds_are_hoe_errors(hoe_model_tiny, yolox_stub_model, tmp_path):
+    boxes = boxes_file(tmp_path, {})
+    with pytest.raises(HoeError, match="not a Part-HOE orientation model"):
+        Pipeline(yolox_stub_model, boxes, config=cfg())
+    with pytest.raises(HoeError, match="is a Part-HOE orientation model"):
+        Pipeline(hoe_model_tiny, hoe_model_tiny, config=cfg())
