@@ -415,6 +415,10 @@ def run(args: argparse.Namespace) -> dict:
         raise HoeError(f"--batch-size must be at least 1, got {args.batch_size}")
     if not (args.tol_deg >= 0 and math.isfinite(args.tol_deg)):
         raise HoeError(f"--tol-deg must be a non-negative number, got {args.tol_deg}")
+    for flag, out in (("--report", args.report), ("--plot", args.plot)):
+        # checked before the (long) evaluation rather than after it
+        if out and not Path(out).resolve().parent.is_dir():
+            raise HoeError(f"{flag} {out}: folder {Path(out).resolve().parent} does not exist")
     samples = load_samples(args.wholebody, args.orientation, args.images)
     if not samples:
         raise HoeError(f"no annotated sample in {args.orientation} matches {args.wholebody}: nothing to evaluate")

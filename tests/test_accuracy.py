@@ -401,3 +401,11 @@ def test_cli_on_the_synthetic_set_protocols_agree(tmp_path, tiny, capsys):
         assert row["lower_body"] == (key in eligible)
         assert row["confidence"] == pytest.approx(twin["confidence"], abs=1e-6)
         assert row["max_prob"] == pytest.approx(twin["max_prob"], abs=1e-6)
+
+
+def test_cli_checks_output_folders_before_evaluating(tiny, tmp_path, capsys):
+    args = _args(tiny, tmp_path, "full", ["--no-progress"])
+    args[args.index("--report") + 1] = str(tmp_path / "missing" / "r.json")
+    assert accuracy_main(args) != 0
+    captured = capsys.readouterr()
+    assert "missing" in captured.err and "Acc-5" not in captured.out  # nothing was evaluated
