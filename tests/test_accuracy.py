@@ -1,9 +1,17 @@
 """bench.accuracy: metric functions against hand-worked numbers, and the CLI end to end on a tiny dataset."""
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
 import numpy as np
+import onnxruntime as ort
 import pytest
 
+from bench.accuracy import main as accuracy_main
 from bench.accuracy import (
     angular_error_deg,
     max_recall_at_full_precision,
@@ -162,16 +170,6 @@ def test_pr_curve_to_json_downsamples_keeping_ends():
 # ------------------------------------------------------------------------------------------------
 # The command, end to end, on a random-init model and a tiny generated dataset
 # ------------------------------------------------------------------------------------------------
-
-import json  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import cv2  # noqa: E402
-import onnxruntime as ort  # noqa: E402
-
-from bench.accuracy import main as accuracy_main  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
