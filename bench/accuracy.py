@@ -223,8 +223,6 @@ def predict_samples(estimator, samples, protocol: str = "reference", batch_size:
     """
     from export.annotations import sample_center_scale
     from runtime.crop import warp_crops
-    from runtime.estimator import decode_orientation
-
     if protocol not in PROTOCOLS:
         raise HoeError(f"unknown protocol {protocol!r}: use one of {', '.join(PROTOCOLS)}")
     if batch_size < 1:
@@ -282,7 +280,7 @@ def predict_samples(estimator, samples, protocol: str = "reference", batch_size:
     probs = np.concatenate(probs_parts, axis=0) if probs_parts else np.zeros((0, 72), np.float32)
     conf = np.concatenate(conf_parts, axis=0) if conf_parts else np.zeros((0,), np.float32)
     if len(probs):
-        deg, deg_c = decode_orientation(probs)
+        deg, deg_c = estimator.decode(probs)  # the model's own bin layout (bin_offset_deg)
     else:
         deg, deg_c = np.zeros((0,)), np.zeros((0,))
     preds = Predictions(keys=keys, gt_deg=np.asarray(gt, np.float64),

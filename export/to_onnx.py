@@ -53,7 +53,22 @@ def output_names(keypoints: bool) -> list[str]:
     return ["orientation", "confidence"] + (["heatmaps"] if keypoints else [])
 
 
-def metadata(weights: str, outputs: list[str], config: str, precision: str = "fp32") -> dict[str, str]:
+def bin_offset(label_rounding: str) -> float:
+    """Centre of bin i is 5*i + offset: official floor labels put a [5i, 5i+5) angle in bin i (offset 2.5)."""
+    return 2.5 if label_rounding == "floor" else 0.0
+
+
+def checkpoint_label_rounding(path: Path) -> str:
+    """How the checkpoint's labels were binned: recorded by export.train, else the official floor."""
+    from export.checkpoint import read_checkpoint
+
+    cfg = read_checkpoint(path).get("train_config")
+    rule = cfg.get("label_rounding") if isinstance(cfg, dict) else None
+    return rule if rule in ("round", "floor") else "floor"
+
+
+def metadata(weights: str, outputs: list[str], config: str, precision: str = "fp32",
+             label_rounding: str = "round") -> dict[str, str]:
     return {
         "model_kind": "part-hoe",
         "input_size": f"{INPUT_HW[0]},{INPUT_HW[1]}",
@@ -62,6 +77,8 @@ def metadata(weights: str, outputs: list[str], config: str, precision: str = "fp
         "color_order": "RGB",
         "bins": str(NUM_BINS),
         "bin_width_deg": str(360.0 / NUM_BINS),
+        "bin_offset_deg": str(bin_offset(label_rounding)),
+        "label_rounding": label_rounding,
         "angle_convention": ANGLE_CONVENTION,
         "outputs": ",".join(outputs),
         "weights": weights,
@@ -151,6 +168,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--keypoints", action="store_true", help="also output the 23 joint heatmaps")
     p.add_argument("--int8", action="store_true", help="also write OUTPUT.int8.onnx (dynamic int8 MatMul/Gemm)")
     p.add_argument("--fp16", action="store_true", help="also write OUTPUT.fp16.onnx (for GPU providers)")
+    p.add_argument("--label-rounding", choices=("floor", "round"), default=None,
+                   help="how the training labels binned angles (sets bin_offset_deg for the continuous angle); "
+                        "default: as recorded by export.train, else floor (the official checkpoint)")
     p.add_argument("--opset", type=int, default=17)
     p.add_argument("--seed", type=int, default=0, help="seed of the random init")
     return p.parse_args(argv)
@@ -162,13 +182,16 @@ def run(args: argparse.Namespace) -> int:
         torch.manual_seed(args.seed)
         config = args.config or "vits"
         model, weights = part_hoe(config), "random-init"
+        rounding = args.label_rounding or "round"
         print(f"WARNING: exporting RANDOM-INIT weights ({config}); the model's outputs are meaningless",
               file=sys.stderr)
     else:
         model, config, weights = build_from_checkpoint(args.checkpoint, args.config)
+        rounding = args.label_rounding or checkpoint_label_rounding(args.checkpoint)
     model.eval()
     names = output_names(args.keypoints)
-    export_onnx(model, args.output, args.keypoints, metadata(weights, names, config), args.opset)
+    export_onnx(model, args.output, args.keypoints, metadata(weights, names, config, label_rounding=rounding),
+                args.opset)
     diffs = parity(model, args.output, args.keypoints, args.seed)
     size_mb = args.output.stat().st_size / 1e6
     print(f"wrote {args.output} ({size_mb:.1f} MB, config {config}, weights {weights[:23]}, outputs {names})")

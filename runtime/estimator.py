@@ -6,12 +6,14 @@ The ONNX contract (written by ``python -m export.to_onnx``):
   ``heatmaps`` [N, 23, 64, 48] (raw joint heatmaps);
 - ``metadata_props``: ``model_kind`` = ``part-hoe``, ``input_size`` "256,192" (H,W), ``mean`` / ``std``
   (three floats, in ``color_order``), ``color_order`` (RGB), ``bins`` (72), ``bin_width_deg`` (5),
-  ``angle_convention``, ``outputs`` (comma-separated names), ``weights`` (``sha256:<hex>`` of the checkpoint,
+  ``bin_offset_deg`` (where bin i's centre lies: 5*i + offset; 2.5 for the official checkpoint, whose labels
+  floor the angle to the bin's lower edge, 0 for models trained with rounded labels), ``angle_convention``, ``outputs`` (comma-separated names), ``weights`` (``sha256:<hex>`` of the checkpoint,
   or ``random-init``), ``precision`` (fp32 / int8 / fp16), ``exporter`` (name and version).
 
-Decoding: ``deg`` = 5 * argmax, the official value (the bin's lower edge in the official labels);
+Decoding: ``deg`` = 5 * argmax, the official value (used by the official metrics);
 ``deg_continuous`` = the circular mean of the probabilities within +-30 degrees of the peak, with bin i at
-5*i degrees (the paper's bin definition), which keeps the value stable between bins and across 355/0.
+5*i + bin_offset_deg degrees, which keeps the value stable between bins and across 355/0, and removes the
+-2.5 degree bias of the official floor labels (spec §7.15) when the metadata says the model has it.
 """
 from __future__ import annotations
 
@@ -46,6 +48,7 @@ class ModelMeta:
     outputs: tuple[str, ...]
     weights: str
     precision: str = "fp32"
+    bin_offset_deg: float = 0.0
     exporter: str = ""
     angle_convention: str = ""
 
@@ -80,6 +83,7 @@ def parse_meta(props: dict[str, str], path) -> ModelMeta:
         color_order=props["color_order"], bins=int(props["bins"]), bin_width_deg=float(props["bin_width_deg"]),
         outputs=tuple(props["outputs"].split(",")), weights=props["weights"],
         precision=props.get("precision", "fp32"), exporter=props.get("exporter", ""),
+        bin_offset_deg=_floats(props.get("bin_offset_deg", "0"), 1, "bin_offset_deg", path)[0],
         angle_convention=props.get("angle_convention", ""))
     if meta.color_order not in ("RGB", "BGR"):
         raise HoeError(f"{path}: metadata color_order must be RGB or BGR, got {meta.color_order!r}")
@@ -94,8 +98,11 @@ def read_model_meta(path: str | Path) -> ModelMeta:
     return parse_meta(sess.get_modelmeta().custom_metadata_map, path)
 
 
-def decode_orientation(probs: np.ndarray, bin_width_deg: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
-    """Probabilities [N, B] (or [B]) -> (official deg = width*argmax, continuous deg), both [N] in [0, 360)."""
+def decode_orientation(probs: np.ndarray, bin_width_deg: float = 5.0,
+                       bin_offset_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Probabilities [N, B] (or [B]) -> (official deg = width*argmax, continuous deg), both [N] in [0, 360).
+
+    The continuous value puts bin i at width*i + bin_offset_deg (see the module docstring)."""
     p = np.atleast_2d(np.asarray(probs, dtype=np.float64))
     n, bins = p.shape
     peak = p.argmax(axis=1)
@@ -105,7 +112,7 @@ def decode_orientation(probs: np.ndarray, bin_width_deg: float = 5.0) -> tuple[n
     idx = (peak[:, None] + offsets[None, :]) % bins  # [N, 2*half+1]
     w = np.take_along_axis(p, idx, axis=1)
     ang = np.deg2rad((peak[:, None] + offsets[None, :]) * bin_width_deg)
-    cont = np.rad2deg(np.arctan2((w * np.sin(ang)).sum(1), (w * np.cos(ang)).sum(1))) % 360.0
+    cont = (np.rad2deg(np.arctan2((w * np.sin(ang)).sum(1), (w * np.cos(ang)).sum(1))) + bin_offset_deg) % 360.0
     cont = np.where(np.isclose(cont, 360.0), 0.0, cont)
     return deg.astype(np.float64), cont
 
@@ -176,8 +183,12 @@ class HoeEstimator:
                          confidence=res["confidence"].reshape(n).astype(np.float32, copy=False),
                          heatmaps=None if heat is None else heat.astype(np.float32, copy=False))
 
+    def decode(self, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(official deg, continuous deg) for probabilities of this model, with its bin layout."""
+        return decode_orientation(probs, self.meta.bin_width_deg, self.meta.bin_offset_deg)
+
     def estimate(self, images: np.ndarray) -> list[Estimate]:
         out = self.infer(images)
-        deg, cont = decode_orientation(out.orientation, self.meta.bin_width_deg)
+        deg, cont = self.decode(out.orientation)
         return [Estimate(deg=float(deg[i]), deg_continuous=float(cont[i]), confidence=float(out.confidence[i]),
                          probs=out.orientation[i]) for i in range(len(out.orientation))]

@@ -108,3 +108,12 @@ def test_estimator_refuses_wrong_models(tmp_path, tiny_model):
     junk.write_bytes(b"\x00not onnx")
     with pytest.raises(HoeError, match="could not be opened as an ONNX model"):
         HoeEstimator(junk)
+
+
+def test_bin_offset_shifts_only_the_continuous_angle():
+    deg, cont = decode_orientation(np.stack([onehot(0), onehot(71)]), 5.0, 2.5)
+    assert deg.tolist() == [0.0, 355.0]  # the official value is unchanged
+    assert cont == pytest.approx([2.5, 357.5])
+    p = np.zeros(72)
+    p[71], p[0] = 0.5, 0.5  # between 357.5 and 2.5 with floor labels: 0
+    assert decode_orientation(p, 5.0, 2.5)[1][0] % 360 == pytest.approx(0.0, abs=1e-9)

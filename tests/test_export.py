@@ -86,3 +86,17 @@ def test_bad_inputs_give_one_line_errors(tmp_path, capsys, tiny_ckpt):
     assert "cannot create the output folder" in capsys.readouterr().err
     assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(tmp_path)]) == 2
     assert "is a directory" in capsys.readouterr().err
+
+
+def test_bin_offset_follows_the_label_rule(tmp_path, tiny_ckpt):
+    ckpt, model = tiny_ckpt
+    official = tmp_path / "official.pth"  # a plain state dict, as the released file: floor labels
+    torch.save(model.state_dict(), official)
+    ours = tmp_path / "ours.pth"
+    torch.save({"model": model.state_dict(), "config": "tiny", "train_config": {"label_rounding": "round"}}, ours)
+    offsets = {}
+    for name, path in (("official", official), ("ours", ours)):
+        out = tmp_path / f"{name}.onnx"
+        assert to_onnx.main(["--checkpoint", str(path), "--config", "tiny", "--output", str(out)]) == 0
+        offsets[name] = {p.key: p.value for p in onnx.load(str(out)).metadata_props}["bin_offset_deg"]
+    assert offsets == {"official": "2.5", "ours": "0.0"}
