@@ -57,7 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="estimates below this confidence are never used by the gate (default 0)")
     p.add_argument("--score-thr", type=float, default=0.5, help="detection score that starts a track (default 0.5)")
     p.add_argument("--fps", type=float, help="frame rate of an image folder or camera (timestamps, filter dt)")
-    p.add_argument("--prefetch", action="store_true", help="decode frames on a reader thread ahead of inference")
+    p.add_argument("--prefetch", action="store_true",
+                   help="decode video frames on a reader thread ahead of inference (a camera always uses one "
+                        "that keeps only the newest frame)")
     p.add_argument("--quiet", action="store_true", help="no progress line and no summary")
     return p
 
@@ -156,7 +158,7 @@ def run(args) -> int:
             raise HoeError("--output-json and --output-video name the same file")
 
     source = open_source(video=args.video, camera=args.camera, images=args.images, fps=args.fps,
-                         prefetch=args.prefetch)
+                         prefetch=True if args.prefetch else None)
     writers = []
     try:
         info = source.info

@@ -16,10 +16,13 @@ What OpenCV 5.1 (FFmpeg backend) does with bad files, measured, and how each cas
   containers whose count is estimated from the duration) is a broken stream: ``StreamBrokenError`` is
   raised after the frames read so far were yielded, so every output already written stays valid.
 
-The optional reader thread (``prefetch=True``) decodes ahead into a small bounded queue so decoding
-overlaps inference. Decoding vtest.avi (768x576 MPEG-4) costs ~0.6 ms a frame against >50 ms of inference,
-so it buys little on 2 cores (see bench numbers in the runtime note); it is off by default. For a camera
-the thread keeps only the newest frame (a live stream must not lag behind when inference is slower).
+The reader thread (``prefetch``) decodes ahead into a small bounded queue so decoding overlaps inference.
+For a video file it is off by default: decoding vtest.avi (768x576 MPEG-4) costs 0.6 ms a frame on this
+machine against 150-700 ms of ViT-S inference per frame, so overlapping can save at most ~0.5 %, and A/B
+runs on the shared 2-core machine were dominated by load noise; it stays as an option for expensive
+decoders (high-resolution H.264/HEVC, network streams). For a camera it is on by default and keeps only
+the newest frame: a live stream must not fall further and further behind when inference is slower than
+the camera (yolox_tracking_peers.md D7).
 """
 from __future__ import annotations
 
@@ -273,11 +276,11 @@ class PrefetchSource:
 
 
 def open_source(video: str | Path | None = None, camera: int | None = None, images: str | Path | None = None,
-                fps: float | None = None, prefetch: bool = False, prefetch_depth: int = 4):
+                fps: float | None = None, prefetch: bool | None = None, prefetch_depth: int = 4):
     """Open exactly one of a video file, a camera index or an image folder.
 
     ``fps`` overrides the timestamp rate of an image folder or a camera (a video file uses its container
-    FPS). Returns an iterable of Frames with ``.info`` (SourceInfo) and ``.close()``; use it in a
+    FPS). ``prefetch``: the reader thread; None = on for a camera (newest frame only), off otherwise. Returns an iterable of Frames with ``.info`` (SourceInfo) and ``.close()``; use it in a
     ``with`` block or close it. Raises HoeError for every user-fixable problem (see the module docstring).
     """
     given = [v is not None for v in (video, camera, images)]
@@ -289,6 +292,8 @@ def open_source(video: str | Path | None = None, camera: int | None = None, imag
         src = CameraSource(camera, fps)
     else:
         src = ImageFolderSource(images, fps)
+    if prefetch is None:
+        prefetch = camera is not None
     if prefetch:
         return _Closing(PrefetchSource(src, prefetch_depth, latest_only=camera is not None))
     return _Closing(src)

@@ -231,3 +231,37 @@ def test_cuda_without_provider(capsys, small_video, hoe_model_tiny, tmp_path):
     boxes = write_boxes(tmp_path / "b.jsonl", [0])
     _bad(capsys, ["--video", small_video, "--boxes", boxes, "--model", hoe_model_tiny, "--device", "cuda"],
          "no CUDA provider")
+
+
+# ------------------------------------------------------------------------------------------ bench.bg_boxes
+
+
+def test_bg_boxes_finds_a_moving_textured_blob(tmp_path):
+    """A noise-textured 30x100 'person' crossing a flat background in a lossless (FFV1) video: after the
+    first two frames (the primed model still holds frame 0) the box is the drawn rectangle."""
+    import numpy as np
+
+    from bench.bg_boxes import main as bg_main
+    from runtime.boxes import ExternalBoxes
+
+    tex = np.random.default_rng(0).integers(0, 255, (100, 30, 3), dtype=np.uint8)
+    bg = np.full((160, 240, 3), (90, 120, 90), np.uint8)
+    frames, truth = [], []
+    for i in range(50):
+        f = bg.copy()
+        x = 10 + 4 * i
+        f[30:130, x:x + 30] = tex
+        frames.append(f)
+        truth.append((x, 30, x + 30, 130))
+    from conftest import write_video
+
+    video = write_video(tmp_path / "walk.avi", frames, fourcc="FFV1")
+    out = tmp_path / "boxes.jsonl"
+    assert bg_main(["--video", str(video), "--output", str(out)]) == 0
+    boxes = ExternalBoxes(out)  # the --boxes format, read by the runtime's own reader
+    assert boxes.frames == list(range(50))
+    for i in range(2, 50):
+        dets = boxes.for_frame(i)
+        assert len(dets) == 1, (i, dets.boxes)
+        assert dets.boxes[0] == pytest.approx(truth[i], abs=1.0)
+        assert dets.scores[0] == pytest.approx(1.0)

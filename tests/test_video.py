@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import json
-import math
-import os
 
 import cv2
 import numpy as np
@@ -12,9 +10,9 @@ import pytest
 from conftest import BACKGROUND, SMALL_VIDEO_FRAMES, SMALL_VIDEO_HW, small_video_box, small_video_frame
 from runtime.draw import draw_frame, heading_vector
 from runtime.errors import HoeError
-from runtime.types import FrameResult, PersonResult
-from runtime.video import (AnnotatedVideoWriter, JsonLinesWriter, StreamBrokenError, check_output_path,
-                           open_source)
+from runtime.types import Frame, FrameResult, PersonResult
+from runtime.video import (AnnotatedVideoWriter, JsonLinesWriter, PrefetchSource, StreamBrokenError,
+                           check_output_path, open_source)
 
 
 def read_all(src):
@@ -53,6 +51,38 @@ def test_prefetch_stops_its_thread_when_closed_early(make_video, tmp_path):
     next(it)
     src.close()
     assert not src.source._thread.is_alive()
+
+
+class FastSource:
+    """A stand-in live source: 50 frames, 1 ms apart (a camera faster than its consumer)."""
+
+    info = None
+
+    def __iter__(self):
+        import time
+
+        for i in range(50):
+            time.sleep(0.001)
+            yield Frame(image=np.zeros((2, 2, 3), np.uint8), index=i, time_s=i * 0.001)
+
+    def close(self):
+        pass
+
+
+def test_latest_only_reader_drops_stale_frames_for_a_slow_consumer():
+    import time
+
+    got = []
+    src = PrefetchSource(FastSource(), latest_only=True)
+    for f in src:
+        got.append(f.index)
+        time.sleep(0.01)  # ten times slower than the source
+    src.close()
+    assert got == sorted(set(got)) and got[-1] == 49  # in order, ends at the newest frame
+    assert len(got) < 25  # most stale frames were dropped instead of queueing up (lag)
+    # a file source through the same thread keeps every frame
+    kept = [f.index for f in PrefetchSource(FastSource(), depth=2)]
+    assert kept == list(range(50))
 
 
 def test_missing_directory_and_unreadable_paths(tmp_path):
