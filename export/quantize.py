@@ -1,22 +1,39 @@
 """Reduced-precision variants of an exported Part-HOE ONNX file, and their drift against fp32.
 
-- int8: onnxruntime dynamic quantization of MatMul/Gemm only (weights int8 per tensor, activations
-  quantized on the fly). Quantizing the convolutions dynamically (ConvInteger) is slower on CPU, see
-  cpu_feasibility.md §4-5, so they stay fp32.
+- int8 (dynamic): onnxruntime dynamic quantization of MatMul/Gemm only (weights int8 per tensor,
+  activations quantized on the fly). Quantizing the convolutions dynamically (ConvInteger) is slower on CPU,
+  see cpu_feasibility.md §4-5, so they stay fp32. The fastest int8 file for onnxruntime's CPU provider.
+- int8 (static, ``quantize_static_int8``): per-channel int8 weights and int8 activations with scales
+  calibrated on real-looking person crops, for MatMul/Gemm and the convolutions, in QDQ format by default.
+  The attention products (Q.K^T and softmax.V, MatMuls of two activations) stay fp32 by default: quantizing
+  the softmax output costs accuracy and, on OpenVINO, speed. This is the file for the OpenVINO backend
+  (runtime/backend_openvino.py), which runs QDQ int8 on the CPU's AMX/VNNI units; onnxruntime's CPU provider
+  runs it slower than the dynamic file (bench/latency_report.md).
 - fp16: all weights and activations in float16 with float32 graph inputs/outputs; for GPU providers (no gain
   on the CPU provider).
-The metadata of the fp32 file is carried over with ``precision`` updated.
+- ``optimize_offline``: onnxruntime's graph optimisations done once and saved, so a session skips them.
+The metadata of the fp32 file is carried over with ``precision`` updated (and ``quantization`` saying how).
+
+    python -m export.quantize --model parthoe.onnx --output parthoe.qdq.onnx --video clip.mp4 --boxes b.jsonl
+    python -m export.quantize --model parthoe.onnx --output parthoe.qdq.onnx --synthetic 64
 """
 from __future__ import annotations
 
+import argparse
 import logging
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import onnx
 
+from runtime.errors import HoeError
+
 log = logging.getLogger(__name__)
+
+QUANT_FORMATS = ("qdq", "qoperator")
+ACTIVATION_TYPES = ("s8", "u8")
 
 
 def copy_metadata(src: onnx.ModelProto, dst_path: str | Path, **updates: str) -> None:
@@ -34,17 +51,117 @@ def quantize_int8(fp32_path: str | Path, out_path: str | Path) -> Path:
 
     src = onnx.load(str(fp32_path), load_external_data=False)
     with tempfile.TemporaryDirectory() as tmp:
-        # shape inference + graph cleanup first, as onnxruntime recommends before quantizing
-        pre = Path(tmp) / "pre.onnx"
-        try:
-            from onnxruntime.quantization.shape_inference import quant_pre_process
-            quant_pre_process(str(fp32_path), str(pre), skip_symbolic_shape=True)
-        except Exception as e:  # pre-processing is an optimisation; quantize the plain graph if it fails
-            log.info("quant_pre_process skipped: %s", e)
-            pre = Path(fp32_path)
+        pre = _pre_process(Path(fp32_path), Path(tmp))
         quantize_dynamic(str(pre), str(out_path), weight_type=QuantType.QInt8,
                          op_types_to_quantize=["MatMul", "Gemm"], per_channel=False)
-    copy_metadata(src, out_path, precision="int8")
+    copy_metadata(src, out_path, precision="int8", quantization="dynamic u8 activations, int8 weights per "
+                  "tensor, ops MatMul/Gemm")
+    return Path(out_path)
+
+
+def _pre_process(fp32_path: Path, tmp: Path) -> Path:
+    """Shape inference + graph cleanup, as onnxruntime recommends before quantizing (skipped if it fails)."""
+    pre = tmp / "pre.onnx"
+    try:
+        from onnxruntime.quantization.shape_inference import quant_pre_process
+        quant_pre_process(str(fp32_path), str(pre), skip_symbolic_shape=True)
+        return pre
+    except Exception as e:  # pre-processing is an optimisation; quantize the plain graph if it fails
+        log.info("quant_pre_process skipped: %s", e)
+        return fp32_path
+
+
+def attention_matmuls(model: onnx.ModelProto) -> list[str]:
+    """Names of the MatMul nodes that multiply two activations (no weight input): Q.K^T and softmax.V."""
+    weights = {i.name for i in model.graph.initializer}
+    consts = {o for n in model.graph.node if n.op_type == "Constant" for o in n.output}
+    return [n.name for n in model.graph.node
+            if n.op_type == "MatMul" and not any(i in weights or i in consts for i in n.input)]
+
+
+def patch_embed_nodes(model: onnx.ModelProto) -> list[str]:
+    """The patch-embedding convolution (the first layer: it reads the normalised image)."""
+    return [n.name for n in model.graph.node if n.op_type == "Conv" and "images" in n.input]
+
+
+class CropReader:
+    """onnxruntime CalibrationDataReader over an array of model inputs [N,3,H,W], one crop per call."""
+
+    def __init__(self, images: np.ndarray, input_name: str = "images"):
+        self.images = np.ascontiguousarray(images, dtype=np.float32)
+        self.input_name = input_name
+        self.pos = 0
+
+    def get_next(self):
+        if self.pos >= len(self.images):
+            return None
+        self.pos += 1
+        return {self.input_name: self.images[self.pos - 1:self.pos]}
+
+    def rewind(self) -> None:
+        self.pos = 0
+
+
+def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibration: np.ndarray, *,
+                         quant_format: str = "qdq", activation: str = "s8", per_channel: bool = True,
+                         exclude_attention: bool = True, exclude_patch_embed: bool = False,
+                         op_types: tuple[str, ...] = ("MatMul", "Gemm", "Conv")) -> Path:
+    """Static int8 with activation ranges calibrated (min/max) on ``calibration`` crops [N,3,H,W].
+
+    Use crops that look like the deployment's (person crops of real video, or at least rendered figures):
+    random noise gives ranges the real activations do not have. ``activation`` "s8" (symmetric int8) suits
+    OpenVINO and VNNI/AMX; "u8" (asymmetric uint8) suits onnxruntime's U8S8 kernels.
+    """
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+
+    if quant_format not in QUANT_FORMATS:
+        raise ValueError(f"quant_format must be one of {QUANT_FORMATS}, got {quant_format!r}")
+    if activation not in ACTIVATION_TYPES:
+        raise ValueError(f"activation must be one of {ACTIVATION_TYPES}, got {activation!r}")
+    calibration = np.asarray(calibration, dtype=np.float32)
+    if calibration.ndim != 4 or len(calibration) == 0:
+        raise HoeError(f"calibration crops must be a non-empty [N,3,H,W] array, got shape {calibration.shape}")
+    fp32_path = Path(fp32_path)
+    src = onnx.load(str(fp32_path), load_external_data=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        pre = _pre_process(fp32_path, Path(tmp))
+        graph = onnx.load(str(pre), load_external_data=False)
+        exclude = (attention_matmuls(graph) if exclude_attention else []) + \
+            (patch_embed_nodes(graph) if exclude_patch_embed else [])
+        symmetric = activation == "s8"
+        quantize_static(
+            str(pre), str(out_path), CropReader(calibration),
+            quant_format=QuantFormat.QDQ if quant_format == "qdq" else QuantFormat.QOperator,
+            per_channel=per_channel, weight_type=QuantType.QInt8,
+            activation_type=QuantType.QInt8 if symmetric else QuantType.QUInt8,
+            op_types_to_quantize=list(op_types), nodes_to_exclude=exclude,
+            calibrate_method=CalibrationMethod.MinMax,
+            extra_options={"ActivationSymmetric": symmetric})
+    how = (f"static {quant_format} {activation} activations, int8 weights "
+           f"{'per channel' if per_channel else 'per tensor'}, ops {'/'.join(op_types)}, "
+           f"min-max calibration on {len(calibration)} crops"
+           + (", attention matmuls fp32" if exclude_attention else "")
+           + (", patch embed fp32" if exclude_patch_embed else ""))
+    copy_metadata(src, out_path, precision="int8", quantization=how)
+    return Path(out_path)
+
+
+def optimize_offline(src_path: str | Path, out_path: str | Path, level: str = "extended") -> Path:
+    """Run onnxruntime's graph optimisations once and save the result (``optimized_model_filepath``).
+
+    "extended" keeps the file portable across CPUs (fusions only); "all" adds layout changes specific to
+    this machine's instruction set, which onnxruntime says not to ship. The metadata is kept.
+    """
+    import onnxruntime as ort
+
+    levels = {"basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+              "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+              "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL}
+    so = ort.SessionOptions()
+    so.graph_optimization_level = levels[level]
+    so.optimized_model_filepath = str(out_path)
+    so.log_severity_level = 3
+    ort.InferenceSession(str(src_path), so, providers=["CPUExecutionProvider"])
     return Path(out_path)
 
 
@@ -78,3 +195,82 @@ def drift(ref_probs: np.ndarray, probs: np.ndarray, ref_conf: np.ndarray, conf: 
         "continuous_deg_mean": float(d.mean()),
         "max_abs_conf": float(np.abs(np.asarray(conf, np.float64).ravel() - np.asarray(ref_conf, np.float64).ravel()).max()),
     }
+
+
+def calibration_crops_from_video(video: str | Path, boxes_path: str | Path, count: int, normalizer=None,
+                                 every: int = 1) -> np.ndarray:
+    """Up to ``count`` model inputs cut from a video at the boxes of a ``--boxes`` JSON-lines file
+    (runtime/boxes.py format), spread over the video (every ``every``-th frame with boxes)."""
+    import cv2
+
+    from runtime.boxes import ExternalBoxes
+    from runtime.crop import crop_batch
+
+    boxes = ExternalBoxes(boxes_path)
+    cap = cv2.VideoCapture(str(video))
+    if not cap.isOpened():
+        raise HoeError(f"cannot open the calibration video {video}")
+    out, index = [], 0
+    try:
+        while len(out) < count:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            dets = boxes.for_frame(index)
+            if len(dets) and index % every == 0:
+                out.extend(crop_batch(frame, dets.boxes, normalizer).images)
+            index += 1
+    finally:
+        cap.release()
+    if not out:
+        raise HoeError(f"no calibration crops: {boxes_path} has no boxes for the frames of {video}")
+    return np.stack(out[:count])
+
+
+def calibration_crops_synthetic(count: int, seed: int = 0, normalizer=None) -> np.ndarray:
+    """``count`` crops of rendered figures (export/synthetic.py) at their annotated boxes."""
+    from export.synthetic import render_sample
+    from runtime.crop import crop_batch
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        r = render_sample(rng)
+        x, y, w, h = (float(v) for v in r.bbox_xywh)
+        out.append(crop_batch(r.image, [[x, y, x + w, y + h]], normalizer).images[0])
+    return np.stack(out)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m export.quantize",
+                                description="Static int8 (QDQ, per channel) Part-HOE file calibrated on crops")
+    p.add_argument("--model", type=Path, required=True, help="fp32 Part-HOE ONNX (python -m export.to_onnx)")
+    p.add_argument("--output", type=Path, required=True)
+    p.add_argument("--video", type=Path, help="calibration video (with --boxes)")
+    p.add_argument("--boxes", type=Path, help="person boxes of --video, JSON lines (bench.bg_boxes, hoe-infer)")
+    p.add_argument("--synthetic", type=int, metavar="N", help="calibrate on N rendered figures instead")
+    p.add_argument("--count", type=int, default=64, help="calibration crops taken from --video (default 64)")
+    p.add_argument("--format", choices=QUANT_FORMATS, default="qdq")
+    p.add_argument("--activation", choices=ACTIVATION_TYPES, default="s8")
+    p.add_argument("--quantize-attention", action="store_true", help="also quantize Q.K^T and softmax.V")
+    args = p.parse_args(argv)
+    try:
+        if args.video and args.boxes:
+            crops = calibration_crops_from_video(args.video, args.boxes, args.count)
+        elif args.synthetic:
+            crops = calibration_crops_synthetic(args.synthetic)
+        else:
+            raise HoeError("give calibration crops: --video with --boxes, or --synthetic N")
+        if not args.model.is_file():
+            raise HoeError(f"model not found: {args.model}")
+        out = quantize_static_int8(args.model, args.output, crops, quant_format=args.format,
+                                   activation=args.activation, exclude_attention=not args.quantize_attention)
+    except HoeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB), calibrated on {len(crops)} crops")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
