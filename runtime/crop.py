@@ -114,6 +114,13 @@ def valid_box_mask(boxes_xyxy: np.ndarray) -> np.ndarray:
         return finite & (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
 
 
+def cut_by_edge_mask(boxes_xyxy, frame_hw: tuple[int, int], margin: float = EDGE_MARGIN_PX) -> np.ndarray:
+    """(N,) bool: the box touches or crosses the frame border (within ``margin`` px): partial observation."""
+    b = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    h, w = frame_hw
+    return (b[:, 0] <= margin) | (b[:, 1] <= margin) | (b[:, 2] >= w - 1 - margin) | (b[:, 3] >= h - 1 - margin)
+
+
 def warp_crops(image_bgr: np.ndarray, centers, scales, output_hw: tuple[int, int] = INPUT_HW):
     """Warp one uint8 crop per (center, scale). Returns crops (N, H, W, 3) uint8 and affines (N, 2, 3)."""
     out_h, out_w = output_hw
@@ -146,9 +153,6 @@ def crop_batch(image_bgr: np.ndarray, boxes_xyxy, normalizer: Normalizer | None 
         centers.append(c)
         scales.append(s)
     crops, affines = warp_crops(image_bgr, centers, scales, output_hw)
-    h, w = image_bgr.shape[:2]
-    m = EDGE_MARGIN_PX
-    cut = ((boxes[:, 0] <= m) | (boxes[:, 1] <= m) | (boxes[:, 2] >= w - 1 - m) | (boxes[:, 3] >= h - 1 - m)) \
-        if len(boxes) else np.zeros((0,), bool)
     images = (normalizer or Normalizer())(crops)
-    return CropBatch(images=images, affines=affines, cut_by_edge=cut.astype(bool), kept=kept, dropped=dropped)
+    return CropBatch(images=images, affines=affines, cut_by_edge=cut_by_edge_mask(boxes, image_bgr.shape[:2]),
+                     kept=kept, dropped=dropped)

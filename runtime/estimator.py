@@ -134,7 +134,6 @@ class HoeEstimator:
         self.meta = parse_meta(self.session.get_modelmeta().custom_metadata_map, self.path)
         self.provider = active_provider(self.session)
         self._check_io()
-        self._outputs = [o for o in ("orientation", "confidence", "heatmaps") if o in self._output_names]
         self._input_dtype = np.float16 if self._input_type == "tensor(float16)" else np.float32
         if warn_untrained and not self.meta.trained:
             log.warning("!" * 78)
@@ -169,15 +168,19 @@ class HoeEstimator:
     def normalizer(self) -> Normalizer:
         return Normalizer(self.meta.mean, self.meta.std, self.meta.color_order)
 
-    def infer(self, images: np.ndarray) -> HoeOutput:
-        """Run a batch [N, 3, H, W] (N may be 0) and return the raw outputs."""
+    def infer(self, images: np.ndarray, heatmaps: bool = False) -> HoeOutput:
+        """Run a batch [N, 3, H, W] (N may be 0) and return the raw outputs. Heatmaps are fetched only when
+        asked for (and the model has them); orientation alone skips nothing in the graph, so export without
+        --keypoints for speed."""
+        if heatmaps and not self.has_heatmaps:
+            raise HoeError(f"{self.path} has no heatmaps output; export it with --keypoints")
+        names = ["orientation", "confidence"] + (["heatmaps"] if heatmaps else [])
         n = len(images)
         if n == 0:
-            bins = self.meta.bins
-            return HoeOutput(np.zeros((0, bins), np.float32), np.zeros((0,), np.float32),
-                             np.zeros((0, 23, 64, 48), np.float32) if self.has_heatmaps else None)
+            return HoeOutput(np.zeros((0, self.meta.bins), np.float32), np.zeros((0,), np.float32),
+                             np.zeros((0, 23, 64, 48), np.float32) if heatmaps else None)
         x = np.ascontiguousarray(images, dtype=self._input_dtype)
-        res = dict(zip(self._outputs, self.session.run(self._outputs, {"images": x})))
+        res = dict(zip(names, self.session.run(names, {"images": x})))
         heat = res.get("heatmaps")
         return HoeOutput(orientation=res["orientation"].astype(np.float32, copy=False),
                          confidence=res["confidence"].reshape(n).astype(np.float32, copy=False),

@@ -26,10 +26,10 @@ estimate was made but its confidence is under ``min_confidence``).
 
 The detector and HOE sessions share one onnxruntime thread pool (two pools spin against each other on
 2 cores: 79 ms against 45 ms per frame, cpu_feasibility.md section 6). Caveat (onnxruntime 1.32): that
-pool is process-wide, and once it exists every later session of the process must use it too: a session
-made afterwards with its own threads fails ("use_per_session_threads must be false when using a global
-thread pool"). Code that builds its own sessions next to a Pipeline either builds them with
-``runtime.session.session_options(shared_pool=True)`` or sets ``PipelineConfig(shared_pool=False)``.
+pool is process-wide, and once it exists every later session of the process must use it too (onnxruntime
+refuses per-session threads then); runtime.session.make_session does that by itself, so sessions a robot
+builds next to a Pipeline with make_session just work. ``PipelineConfig(shared_pool=False)`` keeps per-session
+pools (only before any shared pool exists).
 ``timer`` holds the mean time per stage. Apart from that pool there is no global state: two Pipelines
 are two independent streams.
 """
@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.boxes import ExternalBoxes
-from runtime.crop import EDGE_MARGIN_PX, crop_batch
+from runtime.crop import crop_batch, cut_by_edge_mask
 from runtime.detector import YoloxDetector
 from runtime.errors import HoeError
 from runtime.estimator import HoeEstimator
@@ -120,13 +120,6 @@ class StageTimer:
     def reset(self) -> None:
         self.total_s.clear()
         self.count.clear()
-
-
-def cut_by_edge(box, frame_hw: tuple[int, int], margin: float = EDGE_MARGIN_PX) -> bool:
-    """The same rule as runtime.crop.crop_batch: the box touches or crosses the frame border."""
-    h, w = frame_hw
-    x1, y1, x2, y2 = (float(v) for v in box)
-    return x1 <= margin or y1 <= margin or x2 >= w - 1 - margin or y2 >= h - 1 - margin
 
 
 def choose_round_robin(track_ids: list[int], last_estimated: dict[int, int], budget: int | None) -> list[int]:
@@ -237,7 +230,7 @@ class Pipeline:
                                      meas_std_deg=c.kalman_meas_std_deg, accel_std_deg=c.kalman_accel_std_deg,
                                      gate_chi2=c.kalman_gate_chi2)
             self._smoothers[track.id] = smoother
-        cut = cut_by_edge(track.box, frame.image.shape[:2])
+        cut = bool(cut_by_edge_mask(track.box, frame.image.shape[:2])[0])
         flags = ["cut_by_edge"] if cut else []
         if track.misses > 0:
             flags.append("box_predicted")

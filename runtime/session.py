@@ -43,11 +43,14 @@ def init_shared_thread_pool(intra_threads: int | None = None) -> int:
 
 
 def session_options(shared_pool: bool = False, intra_threads: int | None = None) -> ort.SessionOptions:
+    """Options for one session. Once the process-wide pool exists, every later session must use it
+    (onnxruntime refuses per-session threads then), so ``shared_pool=False`` only has an effect before."""
     so = ort.SessionOptions()
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     so.log_severity_level = 3
     if shared_pool:
         init_shared_thread_pool(intra_threads)
+    if _POOL.threads is not None:
         so.use_per_session_threads = False
     elif intra_threads:
         so.intra_op_num_threads = intra_threads

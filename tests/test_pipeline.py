@@ -15,10 +15,10 @@ import runtime.estimator
 import runtime.pipeline
 from conftest import STUB_PERSON_BOX, small_video_frame
 from runtime.boxes import ExternalBoxes
-from runtime.crop import crop_batch
+from runtime.crop import crop_batch, cut_by_edge_mask
 from runtime.errors import HoeError
 from runtime.estimator import HoeEstimator
-from runtime.pipeline import Pipeline, PipelineConfig, StageTimer, choose_round_robin, cut_by_edge
+from runtime.pipeline import Pipeline, PipelineConfig, StageTimer, choose_round_robin
 from runtime.types import Frame
 
 THREE = [[20, 40, 80, 200], [120, 30, 180, 210], [220, 50, 290, 220]]  # static, far apart (IoU 0)
@@ -87,6 +87,10 @@ def test_round_robin_choice_by_hand():
     assert choose_round_robin([1, 2, 3, 9], {1: 4, 2: 3, 3: 5}, 2) == [2, 9]
     assert choose_round_robin([4, 5], {}, None) == [4, 5]
     assert choose_round_robin([4, 5], {}, 3) == [4, 5]
+
+
+def cut_by_edge(box, hw):
+    return bool(cut_by_edge_mask(box, hw)[0])
 
 
 def test_cut_by_edge_rule():

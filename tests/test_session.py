@@ -1,0 +1,39 @@
+"""Sessions: the process-wide thread pool must not break sessions made after it (checked in a subprocess,
+because onnxruntime's global pool cannot be undone inside one process)."""
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from export import to_onnx
+from runtime.errors import HoeError
+from runtime.session import make_session, providers_for
+
+
+def test_sessions_after_the_shared_pool_still_open(tmp_path):
+    model = tmp_path / "t.onnx"
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(model)]) == 0
+    code = textwrap.dedent(f"""
+        import numpy as np
+        from runtime.session import make_session
+        a = make_session({str(model)!r}, shared_pool=True)
+        b = make_session({str(model)!r}, shared_pool=False)   # a robot's own session, made afterwards
+        x = np.zeros((1, 3, 256, 192), np.float32)
+        ra = a.run(["orientation"], {{"images": x}})[0]
+        rb = b.run(["orientation"], {{"images": x}})[0]
+        assert np.array_equal(ra, rb)
+        print("ok")
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "ok"
+
+
+def test_device_errors():
+    with pytest.raises(HoeError, match="unknown device 'tpu'"):
+        providers_for("tpu")
+    import onnxruntime as ort
+    if "CUDAExecutionProvider" not in ort.get_available_providers():
+        with pytest.raises(HoeError, match="no CUDA provider"):
+            make_session(__file__, device="cuda")
