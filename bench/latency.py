@@ -195,22 +195,24 @@ def person_slots(frames: dict[int, list[list[float]]], n_frames: int, persons: i
     out: list[list[list[float]] | None] = []
     for i in range(n_frames):
         free = sorted(frames.get(i, []), key=lambda b: -(b[4] if len(b) > 4 else 1.0))
-        for s in range(persons):
-            prev = slots[s]
-            pick = None
+        matched = [False] * persons
+        for s, prev in enumerate(slots):  # 1. each slot keeps following its own blob
             if prev is not None and free:
                 j = max(range(len(free)), key=lambda k: _iou(prev, free[k]))
                 if _iou(prev, free[j]) > 0.2:
-                    pick = free.pop(j)
-            if pick is None and free:
-                pick = free.pop(0)
-            if pick is not None:
-                slots[s] = pick[:4] + [pick[4] if len(pick) > 4 else 1.0]
+                    slots[s], matched[s] = _with_score(free.pop(j)), True
+        for s in range(persons):  # 2. a slot whose blob is gone takes the best free one, or keeps its box
+            if not matched[s] and free:
+                slots[s] = _with_score(free.pop(0))
         out.append([list(b) for b in slots] if all(b is not None for b in slots) else None)
     first = next((b for b in out if b is not None), None)
     if first is None:
         raise RuntimeError(f"the boxes never show {persons} persons at once")
     return [b if b is not None else first for b in out]
+
+
+def _with_score(box) -> list[float]:
+    return list(box[:4]) + [box[4] if len(box) > 4 else 1.0]
 
 
 def write_boxes(path: Path, per_frame: list[list[list[float]]]) -> Path:
