@@ -1,4 +1,5 @@
-"""Stable person IDs across frames: ByteTrack-style two-stage IoU association with a Kalman box filter.
+"""Stable person IDs across frames: ByteTrack-style IoU association with a Kalman box filter, plus a
+recovery stage for persons the motion model lost.
 
 Per tracked person, a constant-velocity Kalman filter (filterpy) on the box, as ByteTrack/DeepSORT:
 state (cx, cy, a, h, vcx, vcy, va, vh) with a = w/h, one step per frame, measurement (cx, cy, a, h). Noise
@@ -7,16 +8,36 @@ process pos h/20 (a: 1e-2), vel h/160 (a: 1e-5); measurement h/20 (a: 0.1); at b
 
 Each ``update(dets)`` (a frame where the detector ran):
 1. every track is predicted one frame (a lost track's height velocity is zeroed first, as ByteTrack does,
-   so a coasting box does not keep growing or shrinking);
+   so a coasting box does not keep growing or shrinking; and a lost track's predicted centre is kept
+   within ``max_coast`` box heights of its last matched box, see below);
 2. high-score detections (score >= high_thr) are matched to all tracks, Hungarian on 1 - IoU between the
    predicted box and the detection (scipy ``linear_sum_assignment``), pairs with IoU < match_iou rejected;
 3. low-score detections (low_thr <= score < high_thr) are matched to the tracks still unmatched, with the
    stricter IoU >= low_match_iou: they keep an occluded or blurred person's track alive but never start one;
-4. an unmatched high-score detection starts a new track; a track gets its ID once it has ``min_hits``
+4. recovery: confirmed tracks still unmatched and unmatched for fewer than ``recover_max_misses`` frames
+   before this one are matched to the high-score detections still left, against the track's LAST MATCHED
+   box instead of the prediction (``recovery_cost``). A pair is acceptable when (a) IoU >= match_iou or
+   the centre distance is <= ``recover_dist`` times the mean box height, with heights within a factor
+   ``recover_height_ratio``; or (b) one box lies mostly inside the other (intersection / smaller area >=
+   ``recover_contain``: a body part split off by the detector, or a blob that merged two people). Among
+   acceptable pairs the smallest height-normalised distance wins (Hungarian). This catches what the IoU
+   stages miss: a narrow distant person (14 px wide) whose predicted box a small velocity error moves out
+   of IoU range, a box that jumps in width or height from one frame to the next (background-subtraction
+   boxes), a person reappearing where they were hidden. It runs only on detections the motion stages
+   left over, so it never takes a detection from a track that predicted it;
+5. an unmatched high-score detection starts a new track; a track gets its ID once it has ``min_hits``
    matches in a row (an unconfirmed track that misses a detector frame is dropped silently, so one-frame
    false positives do not use up IDs);
-5. a track without a match for more than ``max_misses`` consecutive frames ends; its ID is listed in
+6. a track without a match for more than ``max_misses`` consecutive frames ends; its ID is listed in
    ``removed_ids`` (so the caller can drop per-track state such as orientation filters).
+
+Coasting bound: while lost, the track keeps its constant-velocity coast (it is what re-finds a person who
+walks on behind an occluder), but its predicted centre never goes farther than ``max_coast`` box heights
+from the centre of its last matched box; once it reaches that distance the velocity is zeroed. A wrong
+velocity (box-edge noise on a standing person) therefore cannot carry a lost track across the frame onto
+somebody else. Measured on vtest and on synthetic crossings, a per-frame exponential velocity decay cost
+more IDs than it saved (a walker hidden for 5 to 10 frames is no longer found by the coast), the bound
+costs nothing.
 
 ``propagate()`` is for frames where the detector is skipped (detect every k-th frame): every track is
 predicted one frame and the tracks that were matched at the last detector frame are reported with the
@@ -26,7 +47,9 @@ track's lifetime is in frames whatever k is.
 Reported boxes are the matched detector boxes (the crop should follow what the detector saw); the
 Kalman estimate is only used to coast. IDs start at 1 for each Tracker and are never reused; there is no
 class-level state, so two trackers (two streams) never share IDs. Not done (by choice): ByteTrack's
-score fusion in the cost, duplicate-track removal, aspect-ratio filtering of detections.
+score fusion in the cost, duplicate-track removal, aspect-ratio filtering of detections, appearance ReID.
+``recover_max_misses=0`` turns the recovery stage off and ``max_coast=inf`` the coasting bound, which
+gives back the plain two-stage tracker.
 """
 from __future__ import annotations
 
@@ -62,13 +85,42 @@ def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, min_iou: float):
     Pairs under ``min_iou`` get a prohibitive cost, so the assignment first maximises the number of
     acceptable pairs and never trades a good pair for a forced bad one; they are then rejected.
     """
-    n_t, n_d = len(track_boxes), len(det_boxes)
+    iou = iou_matrix(track_boxes, det_boxes)
+    return assign(np.where(iou >= min_iou, 1.0 - iou, _INFEASIBLE))
+
+
+def recovery_cost(track_boxes: np.ndarray, det_boxes: np.ndarray, min_iou: float, max_dist: float,
+                  max_height_ratio: float, min_contain: float) -> np.ndarray:
+    """Recovery-stage cost of every (last matched track box (M, 4), detection (K, 4)) pair -> (M, K): the
+    centre distance divided by the mean of the two heights (a norfair-style normalised distance, so one
+    gate works for a 14 px wide distant person and a near one). A pair is acceptable when
+    ((IoU >= ``min_iou`` or normalised distance <= ``max_dist``) and the heights differ by at most a factor
+    ``max_height_ratio``) or intersection / smaller box area >= ``min_contain``; the others cost
+    ``_INFEASIBLE``."""
+    t = np.asarray(track_boxes, dtype=np.float64).reshape(-1, 1, 4)
+    d = np.asarray(det_boxes, dtype=np.float64).reshape(1, -1, 4)
+    ht, hd = t[..., 3] - t[..., 1], d[..., 3] - d[..., 1]
+    dx = 0.5 * (t[..., 0] + t[..., 2] - d[..., 0] - d[..., 2])
+    dy = 0.5 * (t[..., 1] + t[..., 3] - d[..., 1] - d[..., 3])
+    dist = np.hypot(dx, dy) / np.maximum(0.5 * (ht + hd), 1e-6)
+    ratio = np.maximum(ht, hd) / np.maximum(np.minimum(ht, hd), 1e-6)
+    iou = iou_matrix(track_boxes, det_boxes)
+    iw = np.clip(np.minimum(t[..., 2], d[..., 2]) - np.maximum(t[..., 0], d[..., 0]), 0, None)
+    ih = np.clip(np.minimum(t[..., 3], d[..., 3]) - np.maximum(t[..., 1], d[..., 1]), 0, None)
+    small = np.minimum((t[..., 2] - t[..., 0]) * ht, (d[..., 2] - d[..., 0]) * hd)
+    contain = iw * ih / np.maximum(small, 1e-6)
+    ok = (((iou >= min_iou) | (dist <= max_dist)) & (ratio <= max_height_ratio)) | (contain >= min_contain)
+    return np.where(ok, dist, _INFEASIBLE)
+
+
+def assign(cost: np.ndarray):
+    """Hungarian matching on a cost matrix whose infeasible pairs cost ``_INFEASIBLE``.
+    Returns (pairs [(row, col)], unmatched rows, unmatched cols)."""
+    n_t, n_d = cost.shape
     if n_t == 0 or n_d == 0:
         return [], list(range(n_t)), list(range(n_d))
-    iou = iou_matrix(track_boxes, det_boxes)
-    cost = np.where(iou >= min_iou, 1.0 - iou, _INFEASIBLE)
     rows, cols = linear_sum_assignment(cost)
-    pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if iou[i, j] >= min_iou]
+    pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if cost[i, j] < _INFEASIBLE]
     mt = {i for i, _ in pairs}
     md = {j for _, j in pairs}
     return pairs, [i for i in range(n_t) if i not in mt], [j for j in range(n_d) if j not in md]
@@ -118,18 +170,36 @@ class _TrackState:
     kf: KalmanFilter
     box: np.ndarray  # last reported box: the matched detection, or the KF prediction when coasting
     score: float
+    matched_box: np.ndarray | None = None  # the last matched detection (the recovery stage looks here)
     id: int | None = None  # given on confirmation (min_hits matches in a row)
     age: int = 1
     hits: int = 1
     misses: int = 0  # consecutive frames (update or propagate) without a match
     det_misses: int = 0  # consecutive detector frames (update) without a match
 
-    def predict(self) -> None:
-        if self.det_misses > 0:
-            self.kf.x[7, 0] = 0.0  # lost: freeze the height velocity (ByteTrack)
+    def __post_init__(self) -> None:
+        if self.matched_box is None:
+            self.matched_box = np.asarray(self.box, dtype=np.float32).copy()
+
+    def predict(self, max_coast: float = np.inf) -> None:
+        if self.det_misses > 0:  # lost
+            self.kf.x[7, 0] = 0.0  # freeze the height velocity (ByteTrack)
+            self._bound_coast(max_coast)
         h = max(float(self.kf.x[3, 0]), 1.0)
         self.kf.predict(Q=_process_noise(h))
         self.age += 1
+
+    def _bound_coast(self, max_coast: float) -> None:
+        """Keep the centre after the coming prediction within ``max_coast`` heights of the last matched box
+        centre: if the step would leave that disc, stop the track on its rim (velocity zeroed)."""
+        m = self.matched_box
+        centre = np.array([0.5 * (m[0] + m[2]), 0.5 * (m[1] + m[3])], dtype=np.float64)
+        limit = max_coast * float(m[3] - m[1])
+        off = self.kf.x[0:2, 0] + self.kf.x[4:6, 0] - centre
+        dist = float(np.hypot(off[0], off[1]))
+        if dist > limit:
+            self.kf.x[4:6, 0] = 0.0
+            self.kf.x[0:2, 0] = centre + off * (limit / dist)
 
     def predicted_box(self) -> np.ndarray:
         return xyah_to_box(self.kf.x[:, 0])
@@ -138,6 +208,7 @@ class _TrackState:
         h = max(float(self.kf.x[3, 0]), 1.0)
         self.kf.update(box_to_xyah(box), R=_measurement_noise(h))
         self.box = np.asarray(box, dtype=np.float32).copy()
+        self.matched_box = self.box.copy()
         self.score = float(score)
         self.hits += 1
         self.misses = 0
@@ -152,15 +223,25 @@ class Tracker:
     """Per-stream person tracker (see the module docstring). One instance per video / camera."""
 
     def __init__(self, high_thr: float = 0.5, low_thr: float = 0.1, match_iou: float = 0.3,
-                 max_misses: int = 30, min_hits: int = 1, low_match_iou: float = 0.5):
+                 max_misses: int = 30, min_hits: int = 1, low_match_iou: float = 0.5,
+                 recover_max_misses: int = 10, recover_dist: float = 0.5, recover_height_ratio: float = 2.0,
+                 recover_contain: float = 0.7, max_coast: float = 2.0):
         if not 0.0 <= low_thr <= high_thr:
             raise ValueError(f"need 0 <= low_thr <= high_thr, got {low_thr}, {high_thr}")
+        if not (max_coast >= 0 and recover_dist >= 0 and recover_height_ratio >= 1):
+            raise ValueError(f"need max_coast >= 0, recover_dist >= 0, recover_height_ratio >= 1, got "
+                             f"{max_coast}, {recover_dist}, {recover_height_ratio}")
         self.high_thr = float(high_thr)
         self.low_thr = float(low_thr)
         self.match_iou = float(match_iou)
         self.low_match_iou = float(low_match_iou)
         self.max_misses = int(max_misses)
         self.min_hits = max(1, int(min_hits))
+        self.recover_max_misses = int(recover_max_misses)  # 0: no recovery stage
+        self.recover_dist = float(recover_dist)
+        self.recover_height_ratio = float(recover_height_ratio)
+        self.recover_contain = float(recover_contain)
+        self.max_coast = float(max_coast)  # box heights; inf: unbounded coast
         self._tracks: list[_TrackState] = []
         self._next_id = 1
         self.removed_ids: list[int] = []
@@ -169,7 +250,7 @@ class Tracker:
         """One detector frame. Returns the confirmed tracks matched this frame (misses == 0), by ID."""
         self.removed_ids = []
         for t in self._tracks:
-            t.predict()
+            t.predict(self.max_coast)
         boxes = np.asarray(dets.boxes, dtype=np.float64).reshape(-1, 4)
         scores = np.asarray(dets.scores, dtype=np.float64).reshape(-1)
         with np.errstate(invalid="ignore"):  # degenerate or non-finite boxes are ignored
@@ -183,6 +264,19 @@ class Tracker:
         pairs2, rest_t2, _ = associate(pred[rest_t], boxes[low], self.low_match_iou)
         matched += [(rest_t[ti], low[dj]) for ti, dj in pairs2]
         unmatched = [rest_t[i] for i in rest_t2]
+        # recovery: confirmed tracks still unmatched, recently seen, against the leftover high detections,
+        # by the track's LAST MATCHED box (not the prediction, which a velocity error may have carried off)
+        cand = [ti for ti in unmatched
+                if self._tracks[ti].id is not None and self._tracks[ti].misses < self.recover_max_misses]
+        if cand and rest_high:
+            last = np.array([self._tracks[ti].matched_box for ti in cand]).reshape(-1, 4)
+            cost = recovery_cost(last, boxes[high[rest_high]], self.match_iou, self.recover_dist,
+                                 self.recover_height_ratio, self.recover_contain)
+            pairs3, _, rest_h3 = assign(cost)
+            matched += [(cand[ti], high[rest_high[dj]]) for ti, dj in pairs3]
+            done = {cand[ti] for ti, _ in pairs3}
+            unmatched = [ti for ti in unmatched if ti not in done]
+            rest_high = [rest_high[j] for j in rest_h3]
 
         for ti, dj in matched:
             t = self._tracks[ti]
@@ -208,7 +302,7 @@ class Tracker:
         self.removed_ids = []
         dead = set()
         for i, t in enumerate(self._tracks):
-            t.predict()
+            t.predict(self.max_coast)
             t.misses += 1
             t.box = t.predicted_box()
             if t.id is not None and t.misses > self.max_misses:
