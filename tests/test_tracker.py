@@ -1,4 +1,5 @@
-"""Tracker: IDs on synthetic crossing / occluded box tracks, ID lifetime, low-score pass, propagate."""
+"""Tracker: IDs on synthetic crossing / occluded box tracks, ID lifetime, low-score pass, propagate, the
+recovery stage (narrow boxes, width jumps, merged blobs, splices) and the bounded coast of lost tracks."""
 from __future__ import annotations
 
 import numpy as np
@@ -195,3 +196,144 @@ def test_propagate_counts_misses_and_ends_tracks():
         assert tr.removed_ids == []
     tr.propagate()  # 5 frames without a match > 4
     assert tr.removed_ids == [1] and tr.active_ids == []
+
+
+# ---------------------------------------------------------------- recovery stage and coasting bound
+
+PLAIN = dict(recover_max_misses=0, max_coast=float("inf"))  # the two-stage tracker without the additions
+
+
+def test_recovery_cost_hand_values():
+    from runtime.tracker import recovery_cost
+
+    last = [[0, 0, 10, 40]]  # centre (5, 20), height 40
+    dets = [[12, 0, 22, 40],  # centre 12 px right, no overlap: 12 / 40 = 0.3 heights -> by distance
+            [20, 0, 30, 40],  # 20 px: 20 / 40 = 0.5 heights, exactly at the gate
+            [21, 0, 31, 40],  # 21 px: 0.525 > 0.5, no overlap -> infeasible
+            [0, 10, 10, 30],  # height ratio 2 > 1.5, but wholly inside the last box -> cost 0
+            [2, 20, 8, 40],  # legs only, inside: centre (5, 30), 10 px / mean height 30
+            [0, 30, 10, 50],  # ratio 2, IoU 100/500, half inside (0.5 < 0.7), 20/30 heights -> infeasible
+            [40, 0, 50, 120]]  # height 120, far away -> infeasible
+    cost = recovery_cost(np.array(last, float), np.array(dets, float), min_iou=0.3, max_dist=0.5,
+                         max_height_ratio=1.5, min_contain=0.7)[0]
+    np.testing.assert_allclose(cost[[0, 1, 3, 4]], [12 / 40, 20 / 40, 0.0, 10 / 30])
+    assert (cost[[2, 5, 6]] >= 1e6).all()
+    # the same pairs with a looser height gate: the 20 px-tall boxes now pass on distance alone
+    cost = recovery_cost(np.array(last, float), np.array(dets, float), min_iou=0.3, max_dist=0.7,
+                         max_height_ratio=2.0, min_contain=0.7)[0]
+    assert cost[5] == pytest.approx(20 / 30) and cost[6] >= 1e6
+
+
+def narrow_walker_ids(**kw) -> list[int]:
+    """A distant person, 14 x 45 px, walks right at 3 px/frame for 10 frames, stops where the detector
+    loses them for 3 frames, and is detected again standing on the same spot (frames 13-19)."""
+    tr = Tracker(**kw)
+    ids = []
+    for f in range(20):
+        x = 300 + 3 * min(f, 9)
+        if 10 <= f <= 12:
+            assert tr.update(Detections.empty()) == []
+            continue
+        out = tr.update(dets([box(x, 80, w=14, h=45)]))
+        assert len(out) == 1
+        ids.append(out[0].id)
+    return ids
+
+
+def test_narrow_distant_box_lost_three_frames_keeps_its_id():
+    # while lost, the coast carries the predicted box 4 x 3 = 12 px right of the spot: IoU of two 14 px
+    # wide boxes 12 px apart is 2/26 < 0.3, so the IoU stages cannot match it; the last matched box can
+    assert set(narrow_walker_ids()) == {1}
+    assert set(narrow_walker_ids(**PLAIN)) == {1, 2}  # the plain two-stage tracker gives a new id
+
+
+def test_box_that_changes_width_abruptly_keeps_its_id():
+    # background-subtraction boxes (vtest frames 110-114): the blob grows to the right for two frames (an
+    # arm, a shadow), the filter's centre, aspect and velocity follow it, and when the blob shrinks back
+    # the prediction overlaps the new box too little. The last matched box [433, 208, 476, 286] and the
+    # new [457, 208, 478, 284] have IoU 19*76 / (43*78 + 21*76 - 19*76) = 0.41 >= 0.3.
+    seq = [[425 + f, 206, 443 + f, 279] for f in range(8)]
+    seq += [[433, 206, 451, 279], [433, 206, 463, 284], [433, 208, 476, 286], [457, 208, 478, 284],
+            [462, 208, 487, 287]]
+    tr = Tracker()
+    assert [tr.update(dets([b]))[0].id for b in seq] == [1] * 13
+    tr = Tracker(**PLAIN)
+    assert [tr.update(dets([b]))[0].id for b in seq] == [1] * 11 + [2, 2]
+
+
+def test_recovery_does_not_take_a_far_new_person():
+    # A is lost for 3 frames; a different person appears 60 px (0.6 heights) from A's last box: a new id
+    tr = Tracker()
+    for f in range(5):
+        tr.update(dets([box(100, 100)]))
+    for f in range(3):
+        tr.update(Detections.empty())
+    assert [t.id for t in tr.update(dets([box(100, 160)]))] == [2]
+
+
+def test_recovery_never_steals_a_neighbours_detection():
+    # A and B walk side by side 45 px apart (0.45 heights, inside the recovery gate). A is hidden for
+    # 4 frames; B's detection stays B's (it matches B's prediction first) and A gets its id back.
+    rng = np.random.default_rng(2)
+    tr = Tracker()
+    for f in range(20):
+        truth = {"A": box(100 + 4 * f, 100), "B": box(145 + 4 * f, 100)}
+        if 8 <= f <= 11:
+            del truth["A"]
+        got = ids_by_truth(tr.update(dets(list(truth.values()), rng=rng)), truth)
+        assert set(got) == set(truth)
+        assert got["B"] == (2 if f else got["B"])
+        if "A" in got:
+            assert got["A"] == 1
+    assert tr.active_ids == [1, 2]
+
+
+def test_merged_blob_that_splits_keeps_both_ids():
+    # two walkers 30 px apart; for 4 frames the detector sees one blob (their union), then two again.
+    # One track follows the blob; the other is lost, and its last box lies inside the blob's area, so
+    # at the split the leftover detection returns to it instead of starting a new id.
+    def run(**kw):
+        tr = Tracker(**kw)
+        seen = {"A": set(), "B": set()}
+        for f in range(16):
+            a, b = box(100 + 3 * f, 100), box(150 + 3 * f, 104)
+            if 6 <= f <= 9:
+                out = tr.update(dets([[a[0], a[1], b[2], b[3]]]))
+                assert len(out) == 1
+                continue
+            got = ids_by_truth(tr.update(dets([a, b])), {"A": a, "B": b})
+            for k, v in got.items():
+                seen[k].add(v)
+        return seen
+    seen = run()
+    assert seen == {"A": {1}, "B": {2}}
+    seen = run(**PLAIN)
+    assert len(seen["A"] | seen["B"]) == 3  # without recovery the split creates a new id
+
+
+def test_a_lost_tracks_coast_stays_near_its_last_box():
+    # A walks right at 10 px/frame (box height 100) and vanishes for 25 frames: the unbounded constant-
+    # velocity coast ends 260 px further, where another person C then appears and would take A's id.
+    # Bounded at max_coast = 2 heights (200 px), A's coast stops 60 px short: C gets a new id.
+    def run(**kw):
+        tr = Tracker(**kw)
+        for f in range(10):
+            tr.update(dets([box(100 + 10 * f, 100)]))
+        for f in range(25):
+            assert tr.update(Detections.empty()) == []
+        out = tr.update(dets([box(190 + 260, 100)]))  # last box x1 190: C is 260 px right of it
+        return [t.id for t in out]
+    assert run(recover_max_misses=0, max_coast=float("inf")) == [1]  # the fly-away this bound prevents
+    assert run() == [2]
+    assert run(max_coast=3.0) == [1]  # 300 px: the bound is what made the difference
+
+
+def test_recovery_bridges_a_splice_in_the_video():
+    # the footage jumps: every person is 15 px (0.15 heights) from where they were, beyond the IoU gate
+    # for these 20 px wide boxes, and keeps walking from there
+    tr = Tracker()
+    for f in range(6):
+        tr.update(dets([box(100 + f, 100, w=20), box(300 - f, 140, w=20)]))
+    out = tr.update(dets([box(121, 100, w=20), box(280, 140, w=20)]))
+    assert sorted(t.id for t in out) == [1, 2]
+    assert ids_by_truth(out, {"A": box(121, 100, w=20), "B": box(280, 140, w=20)}) == {"A": 1, "B": 2}
