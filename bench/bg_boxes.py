@@ -9,9 +9,16 @@ moving blobs, not persons, so it only suits a fixed camera watching walkers. Ste
 2. per frame: MOG2 foreground at a slow learning rate, shadows (MOG2 value 127) dropped;
 3. morphology: an opening removes speckle, a closing with a tall kernel joins a person's head, body and
    legs, which subtraction often splits;
-4. external contours -> bounding boxes, kept when area >= ``--min-area`` px, height >= ``--min-height`` px
+4. external contours -> bounding boxes. A blob wider than ``--split-ratio`` times its height is usually
+   two people walking side by side (one person is 0.3-0.45 heights wide); it is cut at the emptiest column
+   of its middle 60 % when that column's foreground count (5 px running mean) is at most ``--split-valley``
+   times the fuller column on each side, each part shrunk to its foreground and examined again (at most
+   two levels, so three or four people). On vtest this halves the boxes wider than 0.55 heights (445 ->
+   273) and separates the couple that walks together for most of the clip; the tracker sees fewer
+   ids (44 -> 41) for more persons (bench.track_eval);
+5. boxes kept when area >= ``--min-area`` px, height >= ``--min-height`` px
    and height / width within [``--min-aspect``, ``--max-aspect``] (standing people are taller than wide);
-5. score = min(1, foreground fraction of the box / 0.45): a person fills about half of their box, so a
+6. score = min(1, foreground fraction of the box / 0.45): a person fills about half of their box, so a
    solid blob scores 1 and a sparse one (noise, a reflection) scores lower, which the tracker's
    two-stage association treats as a weak detection.
 Every frame gets a line (an empty list when nothing moves), one JSON object per line:
@@ -49,17 +56,47 @@ def prime_background(path, subtractor, samples: int) -> int:
     return used
 
 
+def split_wide_blob(mask: np.ndarray, x: int, y: int, w: int, h: int, ratio: float = 0.5,
+                    valley: float = 0.4, depth: int = 2) -> list[tuple[int, int, int, int]]:
+    """Cut a blob box (x, y, w, h) of ``mask`` that is wider than ``ratio`` * h at its emptiest middle
+    column (see the module docstring, step 4). Returns the (x, y, w, h) of the parts, or the box itself."""
+    if depth <= 0 or w < ratio * h or w < 8:
+        return [(x, y, w, h)]
+    counts = np.count_nonzero(mask[y:y + h, x:x + w], axis=0).astype(np.float64)
+    smooth = np.convolve(counts, np.ones(5) / 5.0, mode="same")
+    lo, hi = max(1, int(0.2 * w)), min(w - 1, int(0.8 * w))
+    if hi <= lo:
+        return [(x, y, w, h)]
+    cut = lo + int(np.argmin(smooth[lo:hi]))
+    if smooth[cut] > valley * min(smooth[:cut].max(), smooth[cut:].max()):
+        return [(x, y, w, h)]
+    parts = []
+    for a, b in ((0, cut), (cut, w)):
+        sub = mask[y:y + h, x + a:x + b]
+        rows, cols = np.flatnonzero(sub.any(axis=1)), np.flatnonzero(sub.any(axis=0))
+        if len(rows):
+            px, py = x + a + int(cols[0]), y + int(rows[0])
+            pw, ph = int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
+            parts += split_wide_blob(mask, px, py, pw, ph, ratio, valley, depth - 1)
+    return parts
+
+
 def blob_boxes(mask: np.ndarray, min_area: float, min_height: float, min_aspect: float,
-               max_aspect: float) -> list[list[float]]:
-    """Boxes [x1, y1, x2, y2, score] of the blobs of a binary mask (0/255) that pass the filters."""
+               max_aspect: float, split_ratio: float | None = None,
+               split_valley: float = 0.4) -> list[list[float]]:
+    """Boxes [x1, y1, x2, y2, score] of the blobs of a binary mask (0/255) that pass the filters; wide
+    blobs are split first (``split_wide_blob``) unless ``split_ratio`` is None."""
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     out = []
     for c in contours:
-        x, y, w, h = cv2.boundingRect(c)
-        if w * h < min_area or h < min_height or not (min_aspect <= h / max(w, 1) <= max_aspect):
-            continue
-        fill = float(np.count_nonzero(mask[y:y + h, x:x + w])) / float(w * h)
-        out.append([float(x), float(y), float(x + w), float(y + h), round(min(1.0, fill / FULL_FILL), 3)])
+        x0, y0, w0, h0 = cv2.boundingRect(c)
+        parts = ([(x0, y0, w0, h0)] if split_ratio is None
+                 else split_wide_blob(mask, x0, y0, w0, h0, split_ratio, split_valley))
+        for x, y, w, h in parts:
+            if w * h < min_area or h < min_height or not (min_aspect <= h / max(w, 1) <= max_aspect):
+                continue
+            fill = float(np.count_nonzero(mask[y:y + h, x:x + w])) / float(w * h)
+            out.append([float(x), float(y), float(x + w), float(y + h), round(min(1.0, fill / FULL_FILL), 3)])
     out.sort(key=lambda b: -b[4])
     return out
 
@@ -77,6 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-height", type=float, default=40.0)
     ap.add_argument("--min-aspect", type=float, default=1.1, help="minimum height / width")
     ap.add_argument("--max-aspect", type=float, default=5.0)
+    ap.add_argument("--split-ratio", type=float, default=0.5,
+                    help="blobs wider than this times their height are split at a valley (0: never)")
+    ap.add_argument("--split-valley", type=float, default=0.4,
+                    help="split where a column holds at most this fraction of the fuller side's peak")
     args = ap.parse_args(argv)
     try:
         check_output_path(args.output, "boxes output", (args.video,))
@@ -100,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
                 mask = np.where(fg > 200, 255, 0).astype(np.uint8)  # 127 = shadow
                 mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, open_k)
                 mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, close_k)
-                boxes = blob_boxes(mask, args.min_area, args.min_height, args.min_aspect, args.max_aspect)
+                boxes = blob_boxes(mask, args.min_area, args.min_height, args.min_aspect, args.max_aspect,
+                                   args.split_ratio or None, args.split_valley)
                 f.write(json.dumps({"frame": frame.index, "boxes": boxes}) + "\n")
                 n += 1
                 boxes_total += len(boxes)
