@@ -1,4 +1,5 @@
-"""Tracker-only evaluation on a boxes file: unique IDs, track lengths, fragmentations, ms per frame.
+"""Tracker-only evaluation: unique IDs, track lengths, fragmentations, jumps, ms per frame on a boxes file;
+IDF1 and ID switches on seeded synthetic scenes with ground truth.
 
     python -m bench.track_eval --boxes boxes.jsonl [--video vtest.avi] [--json report.json]
     python -m bench.track_eval --synthetic 20        # seeded scenes with ground truth: IDF1, ID switches
@@ -16,13 +17,15 @@ no ground truth, so ID quality is judged by proxies:
   centre of A's box at ``e_A`` and the centre of B's box at ``s_B`` is ``<= max_dist`` pixels. Candidates are
   paired one-to-one (each ending and each start used at most once), smallest gap first, then smallest
   distance; the number of pairs is the fragmentation count. A pair with a ``--cut`` frame ``c`` (the first
-  frame after a splice in the video) in ``e_A < c <= s_B`` is counted apart as ``at_cut``: no tracker can
-  bridge a jump in the footage;
+  frame after a splice in the video) in ``e_A < c <= s_B`` is counted apart as ``at_cut``: a jump in the footage is not the
+  tracker's fault;
 - jumps: the counter-check, since fewer fragmentations can also come from gluing two persons together.
   A jump is a step between two consecutive reports of one id (frames f1 < f2) where the box centre moved
   more than ``jump_ratio`` times the mean box height of the two (default 0.5; a walker moves about 0.1
   heights per frame at 10 fps, so a real person rarely jumps even after a few missed frames, while an id
-  taken over by another person usually does);
+  taken over by another person often does). Blind spot: the tracker's recovery stage only accepts pairs
+  within 0.5 heights (or overlapping), so its own mistakes stay under the default ratio; ``--synthetic``
+  measures those;
 - tracker time: wall milliseconds per ``update``/``propagate`` call (mean, p95, max).
 
 ``--synthetic N`` is the ground-truth counterpart (no fewer-ids-at-any-price): N seeded scenes
@@ -120,6 +123,10 @@ def run_tracker(per_frame: list[Detections], tracker: Tracker, detect_every: int
     return reports, np.asarray(seconds, dtype=np.float64)
 
 
+def _centre(box) -> np.ndarray:
+    return np.array([0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3])], dtype=np.float64)
+
+
 def spans_from_reports(reports, jump_ratio: float = 0.5) -> dict[int, TrackSpan]:
     """First/last reported frame and box of every id in ``reports`` (a list of per-frame Track lists), and
     its jumps (steps longer than ``jump_ratio`` box heights, see the module docstring)."""
@@ -138,10 +145,6 @@ def spans_from_reports(reports, jump_ratio: float = 0.5) -> dict[int, TrackSpan]
             s.last_frame, s.last_box = f, box
             s.reported += 1
     return spans
-
-
-def _centre(box) -> np.ndarray:
-    return np.array([0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3])], dtype=np.float64)
 
 
 def find_fragmentations(spans: dict[int, TrackSpan], n_frames: int, max_gap: int = 10, max_dist: float = 40.0,
