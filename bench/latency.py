@@ -298,7 +298,7 @@ VARIANTS = [
     Variant("ov_bf16", "openvino", "fp32", precision="bf16", note="fp32 file run in bf16 (AMX)"),
     Variant("ov_int8", "openvino", "qdq_s8", precision="f32", quick=True,
             note="static QDQ s8 (attention fp32), other layers f32"),
-    Variant("ov_int8_bf16", "openvino", "qdq_s8", precision="bf16", note="static QDQ s8, other layers bf16"),
+    Variant("ov_int8_bf16", "openvino", "qdq_s8", precision="bf16", quick=True, note="static QDQ s8, other layers bf16"),
     Variant("ov_int8_attn", "openvino", "qdq_s8_attn", precision="f32", note="attention products int8 too"),
     Variant("ov_int8_nope", "openvino", "qdq_s8_nope", precision="f32", note="patch embedding fp32"),
     Variant("ov_bf16_kp", "openvino", "fp32_kp", heatmaps=True, precision="bf16"),
@@ -684,9 +684,7 @@ def pipeline_worker(spec: dict) -> dict:
 
         def detect(self, image_bgr):
             self.own_detections += len(self(image_bgr))
-            dets = self.boxes.for_frame(self.index)
-            self.index += 1
-            return dets
+            return self.boxes.for_frame(self.index)  # the worker loop sets the frame index
 
     boxes = ExternalBoxes(spec["boxes"])
     det_session = None
@@ -705,10 +703,15 @@ def pipeline_worker(spec: dict) -> dict:
         from runtime.backend_openvino import OpenVinoHoeEstimator
 
         def estimator_factory(path, device="cpu", shared_pool=False, warn_untrained=True):
-            return OpenVinoHoeEstimator(path, precision=spec.get("hoe_precision"), warn_untrained=warn_untrained,
-                                        compile_batches=tuple(range(1, spec["persons"] + 1)))
+            est = OpenVinoHoeEstimator(path, precision=spec.get("hoe_precision"), warn_untrained=warn_untrained,
+                                       compile_batches=())
+            if spec["static_batches"]:  # compiled ahead for every batch size the run will see
+                est.session.compile_batches(range(1, min(spec["persons"], spec.get("max_crops") or 99) + 1))
+            else:
+                est.session.max_static_batches = 0
+            return est
         rp.HoeEstimator = estimator_factory
-    config = rp.PipelineConfig(max_crops=spec.get("max_crops"), fps=10.0)
+    config = rp.PipelineConfig(max_crops=spec.get("max_crops"), fps=10.0, detect_every=spec["detect_every"])
     pipe = rp.Pipeline(spec["model"], detector, config=config, warn_untrained=False)
     h, w = spec["frame_hw"]
     pipe.warmup((h, w), runs=3)
@@ -730,6 +733,8 @@ def pipeline_worker(spec: dict) -> dict:
             except StopIteration:
                 break
             timer.add("decode", time.perf_counter() - t0)
+            if isinstance(detector, StandInDetector):
+                detector.index = frame.index
             result = pipe.process(frame)
             with timer.measure("write"):
                 writer.write(result)
@@ -768,7 +773,7 @@ def target_checks(res: dict) -> list[dict]:
                        "value": hoe[best]["speedup_vs_torch"], "pass": hoe[best]["speedup_vs_torch"] >= 5.0})
     for persons, fps in ((1, 40.0), (3, 25.0)):
         runs = [r for r in pipe if r["persons"] == persons and r["mode"] == "every-frame"
-                and r.get("runner") == "bench worker"]
+                and r.get("runner") == "bench worker" and r.get("detect_every") == 1]
         if runs:
             best = max(runs, key=lambda r: r["fps"])
             checks.append({"target": f"{persons} person(s), orientation every frame, >= {fps:g} FPS",
@@ -814,12 +819,12 @@ def markdown(res: dict) -> str:
             lines.append(f"| {k} | {e['median_ms']:.1f} | {e['p90_ms']:.1f} |")
     if res["pipeline"]:
         lines += ["", "## Pipeline", "",
-                  "| persons | mode | HOE variant | detector | runner | FPS | " + " | ".join(STAGES)
+                  "| run | persons | mode | HOE variant | detector | runner | FPS | " + " | ".join(STAGES)
                   + " | coverage | peak RSS MB | other CPU use |",
-                  "|---|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|---|"]
+                  "|---|---|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|---|"]
         for r in res["pipeline"]:
             st = r.get("stages_ms", {})
-            lines.append(f"| {r['persons']} | {r['mode']} | {r['variant']} | {r['detector']} | {r['runner']} | "
+            lines.append(f"| {r.get('tag', '')} | {r['persons']} | {r['mode']} | {r['variant']} | {r['detector']} | {r['runner']} | "
                          f"{r.get('fps', float('nan')):.1f} | "
                          + " | ".join(f"{st.get(s, 0.0):.1f}" for s in STAGES)
                          + f" | {r.get('orientation_coverage', '-')} | {r['peak_rss_mb']:.0f} | "
@@ -844,7 +849,7 @@ def print_table(res: dict) -> None:
         print(f"{k:34s} {e['median_ms']:8.1f} {e['p90_ms']:8.1f}")
     for r in res["pipeline"]:
         st = r.get("stages_ms", {})
-        print(f"pipeline {r['persons']} person(s) {r['mode']:11s} {r['variant']:14s} {r['detector']:22s} "
+        print(f"pipeline {r.get('tag', ''):12s} {r['persons']} person(s) {r['mode']:11s} {r['variant']:14s} {r['detector']:22s} "
               f"{r['runner']:12s} {r.get('fps', 0):6.1f} FPS  "
               + " ".join(f"{s} {st.get(s, 0):.1f}" for s in STAGES)
               + f"  coverage {r.get('orientation_coverage', '-')}  RSS {r['peak_rss_mb']:.0f} MB")
@@ -864,8 +869,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    "it exists); 'generated' forces the generated clip")
     p.add_argument("--config", choices=("vits", "tiny"), help="model size (default vits; tiny with --quick)")
     p.add_argument("--variants", help="comma-separated HOE variants to time (torch_fp32 is always included)")
-    p.add_argument("--rounds", type=int, help="timing rounds (default 8; 2 with --quick)")
-    p.add_argument("--per-block", type=int, help="timed calls per variant per round (default 4; 2 with --quick)")
+    p.add_argument("--rounds", type=int, help="timing rounds (default 6; 2 with --quick)")
+    p.add_argument("--per-block", type=int, help="timed calls per variant per round (default 3; 2 with --quick)")
     p.add_argument("--frames", type=int, help="pipeline frames per run (default 300; 12 with --quick)")
     p.add_argument("--no-pipeline", action="store_true", help="skip the pipeline runs")
     p.add_argument("--seed", type=int, default=0)
@@ -877,41 +882,50 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def pipeline_specs(args, variants: list[Variant], files, det_model, video, slot_boxes, frame_hw, frames, cache):
-    """The pipeline runs: the best onnxruntime and the best OpenVINO int8 files, 1 and 3 persons, and the
-    round-robin fallback (3 persons, 1 crop per frame)."""
+    """The pipeline runs (each a fresh worker process).
+
+    Full run: the onnxruntime-only pipeline (dynamic int8 HOE + onnxruntime detector) and the OpenVINO
+    pipeline (static int8 HOE with bf16 elsewhere + OpenVINO bf16 detector), 1 and 3 persons; then, for
+    3 persons, what each choice is worth: OpenVINO HOE next to an onnxruntime detector (two thread pools),
+    dynamic instead of per-batch static shapes (memory), the reader thread, detection every 2nd frame, and
+    the round-robin fallback (1 crop per frame). --quick: the best pipeline at 1 and 3 persons.
+    """
     names = {v.name for v in variants}
-    hoe = [("ort_int8_dyn", "onnxruntime", "int8_dyn", None)]
+    common = dict(detector="standin", detector_model=str(det_model), video=str(video), frames=frames,
+                  frame_hw=list(frame_hw), mode="every-frame", detect_every=1, prefetch=False, static_batches=True)
+    ort_run = dict(common, variant="ort_int8_dyn", hoe_backend="onnxruntime", hoe_precision=None,
+                   model=str(files["int8_dyn"]), detector_backend="onnxruntime", detector_precision=None)
+    runs = []
     if "ov_int8" in names:
-        hoe.append(("ov_int8", "openvino", "qdq_s8", "f32"))
-    if args.quick:
-        hoe = hoe[-1:]
+        ov_variant = "ov_int8_bf16" if "ov_int8_bf16" in names or args.quick else "ov_int8"
+        best = dict(common, variant=ov_variant, hoe_backend="openvino",
+                    hoe_precision="bf16" if ov_variant == "ov_int8_bf16" else "f32", model=str(files["qdq_s8"]),
+                    detector_backend="openvino", detector_precision="bf16")
+        if args.quick:
+            runs = [("best-1p", best, 1), ("best-3p", best, 3)]
+        else:
+            runs = [("ort-1p", ort_run, 1), ("ort-3p", ort_run, 3), ("best-1p", best, 1), ("best-3p", best, 3),
+                    ("ortdet-3p", dict(best, detector_backend="onnxruntime", detector_precision=None), 3),
+                    ("dynamic-3p", dict(best, static_batches=False), 3),
+                    ("prefetch-3p", dict(best, prefetch=True), 3),
+                    ("detect2-3p", dict(best, detect_every=2), 3),
+                    ("rr-3p", dict(best, mode="round-robin", max_crops=1), 3)]
+    else:
+        runs = [("ort-1p", ort_run, 1), ("ort-3p", ort_run, 3)]
+        if not args.quick:
+            runs.append(("rr-3p", dict(ort_run, mode="round-robin", max_crops=1), 3))
     specs = []
-    for variant, backend, key, precision in hoe:
-        for persons in (1, 3):
-            det_backends = [backend] if args.quick else ["onnxruntime"] + (["openvino"] if backend == "openvino" else [])
-            for det_backend in det_backends:
-                specs.append(dict(tag=f"{variant}-{persons}p-det{det_backend}", persons=persons, variant=variant,
-                                  hoe_backend=backend, hoe_precision=precision, model=str(files[key]),
-                                  detector="standin", detector_backend=det_backend, detector_precision="f32",
-                                  detector_model=str(det_model), boxes=str(slot_boxes[persons]), video=str(video),
-                                  frames=frames, frame_hw=list(frame_hw), mode="every-frame",
-                                  output_json=str(cache / f"pipe-{variant}-{persons}.jsonl")))
-    best = hoe[-1]
-    if args.quick:
-        return specs
-    specs.append(dict(tag=f"{best[0]}-3p-rr", persons=3, variant=best[0], hoe_backend=best[1], hoe_precision=best[3],
-                      model=str(files[best[2]]), detector="standin", detector_backend=best[1],
-                      detector_precision="f32", detector_model=str(det_model), boxes=str(slot_boxes[3]),
-                      video=str(video), frames=frames, frame_hw=list(frame_hw), mode="round-robin", max_crops=1,
-                      output_json=str(cache / "pipe-rr.jsonl")))
+    for tag, spec, persons in runs:
+        specs.append(dict(spec, tag=tag, persons=persons, boxes=str(slot_boxes[persons]),
+                          output_json=str(cache / f"pipe-{tag}.jsonl")))
     return specs
 
 
 def run(args) -> dict:
     quick = args.quick
     config = args.config or ("tiny" if quick else "vits")
-    rounds = args.rounds or (2 if quick else 8)
-    per_block = args.per_block or (2 if quick else 4)
+    rounds = args.rounds or (2 if quick else 6)
+    per_block = args.per_block or (2 if quick else 3)
     frames_wanted = args.frames or (12 if quick else 300)
     t_all = time.perf_counter()
 
@@ -954,7 +968,8 @@ def run(args) -> dict:
         # 2. models
         variants = available_variants(quick, args.variants.split(",") if args.variants else None)
         model, files = build_models(cache, config, args.seed, {v.file for v in variants}
-                                    | ({"int8_dyn", "qdq_s8"} if not args.no_pipeline else set()), calib, log)
+                                    | ({"int8_dyn"} | ({"qdq_s8"} if any(v.backend == "openvino" for v in variants)
+                                                      else set()) if not args.no_pipeline else set()), calib, log)
         # 3. HOE timing
         res["settings"] = {"quick": quick, "config": config, "rounds": rounds, "per_block": per_block,
                            "crops": crops_source, "calibration_crops": int(len(calib)),
@@ -984,8 +999,11 @@ def run(args) -> dict:
                 log(f"pipeline {spec['tag']} ({n_frames} frames), load {loadavg()}")
                 with LoadMeter() as meter:
                     r = run_pipeline_subprocess(spec, cache)
-                r.update(persons=spec["persons"], variant=spec["variant"], mode=spec["mode"],
-                         detector=f"yolox-nano stand-in@416 ({spec['detector_backend']}) + bg boxes",
+                det_prec = f" {spec['detector_precision']}" if spec["detector_precision"] else ""
+                r.update(tag=spec["tag"], persons=spec["persons"], variant=spec["variant"], mode=spec["mode"],
+                         detect_every=spec["detect_every"], prefetch=spec["prefetch"],
+                         static_batches=spec["static_batches"] if spec["hoe_backend"] == "openvino" else None,
+                         detector=f"yolox-nano stand-in@416 ({spec['detector_backend']}{det_prec}) + bg boxes",
                          runner="bench worker", load=meter.summary())
                 res["pipeline"].append(r)
             # the real CLI, for its own peak RSS (boxes from the file: its detect stage costs ~0)
@@ -997,8 +1015,8 @@ def run(args) -> dict:
             with LoadMeter() as meter:
                 r = _run_measured([sys.executable, "-m", "bench.latency", "--cli-worker", str(out_path), "--"]
                                   + cmd[3:], out_path)
-            r.update(persons=3, variant="ort_int8_dyn", mode="every-frame", detector="--boxes file (no detector)",
-                     runner="hoe-infer", load=meter.summary())
+            r.update(tag="hoe-infer-3p", persons=3, variant="ort_int8_dyn", mode="every-frame", detect_every=1,
+                     prefetch=False, detector="--boxes file (no detector)", runner="hoe-infer", load=meter.summary())
             res["pipeline"].append(r)
         res["machine"]["loadavg_end"] = loadavg()
         res["targets"] = target_checks(res)

@@ -77,7 +77,7 @@ def test_quick_targets_markdown_and_table(quick_run):
     assert "| variant | batch | median ms" in md and "## Pipeline" in md
     for key in res["hoe"]:
         assert f"| {res['hoe'][key]['variant']}" in md
-    assert "torch_fp32" in stdout and "pipeline 3 person(s)" in stdout
+    assert "torch_fp32" in stdout and "3 person(s)" in stdout and "target:" in stdout
 
 
 def test_person_slots_follow_blobs_and_fill_gaps():
