@@ -14,6 +14,13 @@ c = confidence [B,1], H = heatmaps [B,23,64,48]:
            else lambda /= 0.99; it starts at 1e-5. Its state is saved in checkpoints (the reference forgets it).
 - L      = L_hoe + L_2d + lambda * L_conf (the code's sign; the paper's eq. 7 prints a minus, which would
            reward low confidence and cannot be what was trained).
+
+Option ``hoe_loss="ce"`` replaces L_hoe by DeVries & Taylor's original hinted loss, the cross-entropy
+-sum_k y_k log p'_k (mean over the batch) against the same soft label. It is not the reference, but it
+learns orientation from scratch far faster: through a 72-way softmax the MSE's gradient on the logits is
+about p_k * (p_k - y_k) / 72, thousands of times smaller than the cross-entropy's p_k - y_k, so in a
+randomly initialised backbone the heatmap loss drowns it (the reference starts from a pose-pretrained
+backbone and trains for 80 epochs). A few CPU minutes on the synthetic set need it.
 """
 from __future__ import annotations
 
@@ -81,6 +88,14 @@ def hoe_mse_loss(p_prime: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
     return (p_prime - label).pow(2).mean()
 
 
+def hoe_ce_loss(p_prime: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+    """-sum_k y_k log p'_k, mean over the batch (p' clamped at 1e-12 where the label is 0 anyway)."""
+    return -(label * torch.log(p_prime.clamp_min(1e-12))).sum(dim=1).mean()
+
+
+HOE_LOSSES = ("mse", "ce")
+
+
 def confidence_penalty(conf: torch.Tensor) -> torch.Tensor:
     """mean over all samples of -log c, c clamped to [1e-12, 1 - 1e-12]."""
     c = conf.to(torch.float32).clamp(CONF_CLAMP, 1.0 - CONF_CLAMP)
@@ -128,17 +143,22 @@ class LossTerms:
 
 def part_hoe_loss(heatmaps: torch.Tensor | None, orientation_logits: torch.Tensor, conf: torch.Tensor,
                   target_heatmaps: torch.Tensor | None, target_weight: torch.Tensor | None,
-                  label: torch.Tensor, lam: LambdaBudget, hint_mask: torch.Tensor) -> LossTerms:
+                  label: torch.Tensor, lam: LambdaBudget, hint_mask: torch.Tensor,
+                  hoe_loss: str = "mse") -> LossTerms:
     """L = L_hoe + L_2d + lambda * L_conf for one batch; updates ``lam`` first (spec §5.2 order).
+    ``hoe_loss``: "mse" (the reference) or "ce" (see the module docstring).
 
     The softmax is taken in float32 so the loss is the same under autocast. Without heatmaps (a model built
     with_heatmaps=False) L_2d is 0.
     """
+    if hoe_loss not in HOE_LOSSES:
+        raise ValueError(f"hoe_loss must be one of {HOE_LOSSES}, got {hoe_loss!r}")
     p_hat = torch.softmax(orientation_logits.to(torch.float32), dim=1)
     l_conf = confidence_penalty(conf)
     lam_value = lam.update(float(l_conf.detach()))
     p_prime = hinted_prediction(p_hat, label.to(torch.float32), conf, hint_mask)
-    l_hoe = hoe_mse_loss(p_prime, label.to(torch.float32))
+    y = label.to(torch.float32)
+    l_hoe = hoe_mse_loss(p_prime, y) if hoe_loss == "mse" else hoe_ce_loss(p_prime, y)
     if heatmaps is not None and target_heatmaps is not None:
         l_2d = joints_mse_loss(heatmaps, target_heatmaps, target_weight)
     else:

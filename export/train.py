@@ -14,6 +14,8 @@ The recipe is the reference's (spec §5), minus its bugs (spec §7):
 - freezing: ``freeze_like_reference`` (patch embed, pos embed, blocks 1-9, every block's FFN; for a
   shallower model blocks 1..depth-3, so the last two stay trainable) when starting from pretrained weights; ``--freeze none`` trains everything, which a random-init model needs (``auto``,
   the default, picks reference for vitpose/parthoe starts and none for random);
+- ``--hoe-loss ce`` swaps the MSE of the hinted prediction for DeVries & Taylor's hinted cross-entropy,
+  which a randomly initialised model needs to learn orientation within minutes (export/losses.py);
 - data: export/data.py with the reference's crop policy by default; flip and scale jitter are off unless
   asked for; labels rounded to the nearest bin by default (``--label-rounding floor`` is the official one);
 - mixed precision on CUDA (bf16 where supported, else fp16 with a grad scaler); fp32 on CPU.
@@ -46,12 +48,13 @@ from bench.accuracy import angular_error_deg, max_recall_at_full_precision, orie
 from export.annotations import load_dataset
 from export.checkpoint import load_parthoe_checkpoint, load_vitpose_pretrain, read_checkpoint
 from export.data import CROP_POLICIES, DataConfig, HoeDataset
-from export.losses import LambdaBudget, part_hoe_loss, sample_hint_mask
+from export.losses import LAMBDA_START, LambdaBudget, part_hoe_loss, sample_hint_mask
 from export.model import CONFIGS, freeze_like_reference, part_hoe
 from runtime.errors import HoeError
 
 CLEAR_MAX_OCCLUSION = 0.05  # "clear": at most 5 % of the figure hidden
 HEAVY_MIN_OCCLUSION = 0.5  # "heavily occluded": at least half of the figure hidden
+LAMBDA_START_CE = 0.1  # DeVries & Taylor's start for the cross-entropy scale (the MSE's is 1e-5)
 CONFIG_ALIASES = {"small": "tiny"}  # the brief's name for the CPU-sized configuration
 
 
@@ -76,11 +79,14 @@ class TrainConfig:
     flip: bool = False
     scale_jitter: float = 0.0
     label_rounding: str = "round"
+    hoe_loss: str = "mse"  # "ce": DeVries & Taylor's hinted cross-entropy (export/losses.py)
+    lambda_start: float | None = None  # None: 1e-5 for mse (the reference), 0.1 for ce (DeVries & Taylor)
     val_protocol: str = "reference"
     workers: int = 0
     seed: int = 0
     amp: str = "auto"
     max_steps: int | None = None  # stop after this many optimiser steps in total (smoke tests)
+    threads: int | None = None  # torch CPU threads (1 is much faster on a CPU shared with other work)
     model_overrides: dict = field(default_factory=dict)  # e.g. a smaller test model
     progress: bool = True
 
@@ -283,6 +289,8 @@ def _atomic_save(obj, path: Path) -> None:
 def train(cfg: TrainConfig) -> TrainResult:
     """Run (or resume) a training; see the module docstring. Raises HoeError for user-fixable problems."""
     device = pick_device(cfg.device)
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     state = None
@@ -295,8 +303,9 @@ def train(cfg: TrainConfig) -> TrainResult:
         saved = state["train_config"]
         # the model and data recipe come from the checkpoint; the data paths, epochs, device may change
         for key in ("config", "model_overrides", "init", "freeze", "crop_policy", "lower_body_prob", "flip",
-                    "scale_jitter", "label_rounding", "seed", "lr", "weight_decay", "batch_size"):
-            setattr(cfg, key, saved[key])
+                    "scale_jitter", "label_rounding", "hoe_loss", "lambda_start", "seed", "lr", "weight_decay", "batch_size"):
+            if key in saved:
+                setattr(cfg, key, saved[key])
     torch.manual_seed(cfg.seed)
     if state is not None:
         model, name, what = build_model(cfg, load_init=False)
@@ -329,7 +338,10 @@ def train(cfg: TrainConfig) -> TrainResult:
     optimizer = torch.optim.AdamW(trainable, lr=cfg.lr, betas=(0.9, 0.999), eps=1e-8,
                                   weight_decay=cfg.weight_decay)
     scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
-    lam = LambdaBudget()
+    if cfg.hoe_loss not in ("mse", "ce"):
+        raise HoeError(f"--hoe-loss must be mse or ce, got {cfg.hoe_loss!r}")
+    lam = LambdaBudget(value=cfg.lambda_start if cfg.lambda_start is not None else
+                       (LAMBDA_START if cfg.hoe_loss == "mse" else LAMBDA_START_CE))
     start_epoch, best_mae = 0, None
     if state is not None:
         optimizer.load_state_dict(state["optimizer"])
@@ -370,7 +382,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                 heatmaps, logits, conf = model.forward_logits(images)
             hints = sample_hint_mask(len(images), device=device)
             terms = part_hoe_loss(heatmaps.float(), logits.float(), conf.float(), heat_t, weight_t, label, lam,
-                                  hints)
+                                  hints, hoe_loss=cfg.hoe_loss)
             if not math.isfinite(float(terms.total.detach())):
                 raise HoeError(f"the loss became {float(terms.total.detach())} at epoch {epoch + 1}, step "
                                f"{steps + 1}; lower --lr or check the data")
@@ -456,19 +468,28 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--scale-jitter", type=float, default=0.0, help="MEBOW uses 0.35")
     p.add_argument("--label-rounding", default="round", choices=("round", "floor"),
                    help="floor = the official int(deg)//5 (a -2.5 degree bias)")
+    p.add_argument("--hoe-loss", default="mse", choices=("mse", "ce"),
+                   help="orientation loss on the hinted prediction: mse (the reference) or ce (DeVries & Taylor; "
+                        "learns far faster from random init)")
+    p.add_argument("--lambda-start", type=float, default=None,
+                   help="first lambda of the budget rule (default 1e-5 for mse, 0.1 for ce)")
     p.add_argument("--val-protocol", default="reference", choices=("full", "reference", "lower-body"))
     p.add_argument("--workers", type=int, default=0, help="data loader worker processes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--amp", default="auto", choices=("auto", "off", "bf16", "fp16"))
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimiser steps")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (default: torch's choice; 1 helps on a busy shared CPU)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     return TrainConfig(data=a.data, out=a.out, val=a.val, init=a.init, config=a.config, epochs=a.epochs,
                        batch_size=a.batch_size, device=a.device, resume=a.resume, lr=a.lr,
                        weight_decay=a.weight_decay, freeze=a.freeze, crop_policy=a.crop_policy,
                        lower_body_prob=a.lower_body_prob, flip=a.flip, scale_jitter=a.scale_jitter,
-                       label_rounding=a.label_rounding, val_protocol=a.val_protocol, workers=a.workers,
-                       seed=a.seed, amp=a.amp, max_steps=a.max_steps, progress=not a.no_progress)
+                       label_rounding=a.label_rounding, hoe_loss=a.hoe_loss, lambda_start=a.lambda_start,
+                       val_protocol=a.val_protocol,
+                       workers=a.workers, seed=a.seed, amp=a.amp, max_steps=a.max_steps, threads=a.threads,
+                       progress=not a.no_progress)
 
 
 def main(argv=None) -> int:

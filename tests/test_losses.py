@@ -125,3 +125,17 @@ def test_hint_mask_is_about_half():
     m = sample_hint_mask(4000, generator=g)
     assert m.shape == (4000, 1) and set(m.unique().tolist()) <= {0.0, 1.0}
     assert 0.46 < float(m.mean()) < 0.54
+
+
+def test_hinted_cross_entropy_by_hand():
+    logits = torch.tensor([[0.0, math.log(3.0)], [0.0, math.log(3.0)]])  # softmax = [0.25, 0.75]
+    y = torch.tensor([[0.0, 1.0], [0.5, 0.5]])
+    c = torch.tensor([[0.5], [0.5]])
+    terms = part_hoe_loss(None, logits, c, None, None, y, LambdaBudget(value=0.0), torch.tensor([[1.0], [0.0]]),
+                          hoe_loss="ce")
+    # sample 0 hinted: p' = 0.5 [0.25, 0.75] + 0.5 [0, 1] = [0.125, 0.875] -> -log 0.875
+    # sample 1 not hinted: p' = [0.25, 0.75] -> -(0.5 log 0.25 + 0.5 log 0.75)
+    expected = (-math.log(0.875) - 0.5 * math.log(0.25) - 0.5 * math.log(0.75)) / 2
+    assert terms.l_hoe == pytest.approx(expected, rel=1e-6)
+    with pytest.raises(ValueError):
+        part_hoe_loss(None, logits, c, None, None, y, LambdaBudget(), torch.ones(2, 1), hoe_loss="l1")
