@@ -31,6 +31,8 @@ CACHE = ROOT / ".cache" / "demo"
 # The synthetic recipe; bump the version when it changes so a stale cached model is not reused.
 RECIPE = dict(version="tiny-synthetic-v1", train_count=3000, val_count=300, seed=0, config="tiny", epochs=6,
               batch_size=32, freeze="none", flip=True)
+# --quick: the same steps at toy size (a smoke test of the whole job; the model learns little)
+QUICK_RECIPE = dict(RECIPE, version="tiny-synthetic-quick", train_count=64, val_count=16, epochs=1, batch_size=16)
 
 
 def log(msg: str) -> None:
@@ -49,13 +51,13 @@ def official_model(cache: Path) -> Path:
     return onnx_path
 
 
-def synthetic_model(cache: Path) -> Path:
+def synthetic_model(cache: Path, recipe: dict) -> Path:
     """Train (once) the tiny config on synthetic images and export it; cached by recipe version."""
     from export.synthetic import generate_dataset
     from export.to_onnx import main as to_onnx
     from export.train import main as train
 
-    work = cache / RECIPE["version"]
+    work = cache / recipe["version"]
     onnx_path = work / "model.onnx"
     if onnx_path.exists():
         return onnx_path
@@ -63,18 +65,18 @@ def synthetic_model(cache: Path) -> Path:
     t0 = time.time()
     log(f"no official checkpoint at {OFFICIAL}: training a small Part-HOE on synthetic images "
         f"(first run only, a few minutes; cached in {work})")
-    generate_dataset(data / "train", RECIPE["train_count"], seed=RECIPE["seed"])
-    generate_dataset(data / "val", RECIPE["val_count"], seed=RECIPE["seed"] + 1000)
+    generate_dataset(data / "train", recipe["train_count"], seed=recipe["seed"])
+    generate_dataset(data / "val", recipe["val_count"], seed=recipe["seed"] + 1000)
     args = ["--data", str(data / "train"), "--val", str(data / "val"), "--out", str(work / "run"),
-            "--config", RECIPE["config"], "--init", "random", "--freeze", RECIPE["freeze"],
-            "--epochs", str(RECIPE["epochs"]), "--batch-size", str(RECIPE["batch_size"])]
-    if RECIPE["flip"]:
+            "--config", recipe["config"], "--init", "random", "--freeze", recipe["freeze"],
+            "--epochs", str(recipe["epochs"]), "--batch-size", str(recipe["batch_size"])]
+    if recipe["flip"]:
         args.append("--flip")
     if train(args) != 0:
         raise HoeError("training the synthetic demo model failed; see the message above")
     if to_onnx(["--checkpoint", str(work / "run" / "checkpoint.pth"), "--output", str(onnx_path)]) != 0:
         raise HoeError("exporting the synthetic demo model failed; see the message above")
-    (work / "recipe.json").write_text(json.dumps({**RECIPE, "train_s": round(time.time() - t0, 1)}, indent=1))
+    (work / "recipe.json").write_text(json.dumps({**recipe, "train_s": round(time.time() - t0, 1)}, indent=1))
     return onnx_path
 
 
@@ -98,19 +100,20 @@ def score(results: Path, gt_path: Path) -> dict[str, dict[str, float]]:
     return {f: orientation_metrics(np.array(p), np.array(t)) for f, (p, t) in pairs.items() if p}
 
 
-def run(out: Path, cache: Path, retrain: bool = False) -> int:
+def run(out: Path, cache: Path, retrain: bool = False, quick: bool = False) -> int:
     from export.synthetic import render_video
     from runtime.cli import main as hoe_infer
 
     out.mkdir(parents=True, exist_ok=True)
-    if OFFICIAL.exists():
+    recipe = QUICK_RECIPE if quick else RECIPE
+    if OFFICIAL.exists() and not quick:
         model, which = official_model(cache), f"the official Part-HOE checkpoint {OFFICIAL}"
     else:
         if retrain:
             import shutil
-            shutil.rmtree(cache / RECIPE["version"], ignore_errors=True)
-        model = synthetic_model(cache)
-        which = (f"a small Part-HOE ({RECIPE['config']} config) trained on synthetic images, {model}; put the "
+            shutil.rmtree(cache / recipe["version"], ignore_errors=True)
+        model = synthetic_model(cache, recipe)
+        which = (f"a small Part-HOE ({recipe['config']} config) trained on synthetic images, {model}; put the "
                  f"official parthoe_s.pth in {OFFICIAL.parent}/ to use the real model")
     log(f"model: {which}")
     clip_dir = out / "clip"
@@ -135,9 +138,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "out" / "demo")
     p.add_argument("--cache", type=Path, default=CACHE)
     p.add_argument("--retrain", action="store_true", help="train the synthetic model again")
+    p.add_argument("--quick", action="store_true", help="toy-sized training: checks the whole job in seconds")
     args = p.parse_args(argv)
     try:
-        return run(args.out, args.cache, args.retrain)
+        return run(args.out, args.cache, args.retrain, args.quick)
     except HoeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
