@@ -592,7 +592,8 @@ def bench_hoe(variants: list[Variant], model, files, crops: np.ndarray, rounds: 
     return results
 
 
-def bench_detector(paths: dict[str, Path], frame: np.ndarray, rounds: int, per_block: int, log) -> dict:
+def bench_detector(paths: dict[str, Path], frame: np.ndarray, rounds: int, per_block: int, log,
+                   quick: bool = False) -> dict:
     """The YOLOX-nano stand-in alone (letterbox + network + post-processing) on one frame."""
     from runtime.backend_openvino import OpenVinoSession, openvino_available
     from runtime.detector import YoloxDetector
@@ -603,8 +604,9 @@ def bench_detector(paths: dict[str, Path], frame: np.ndarray, rounds: int, per_b
         sess = make_session(path, sess_options=session_options(shared_pool=False, intra_threads=cpu_count()))
         runners[f"yolox_nano_standin@{size}/ort_fp32"] = YoloxDetector(path, session=sess)
         if openvino_available():
-            runners[f"yolox_nano_standin@{size}/ov_fp32"] = YoloxDetector(
-                path, session=OpenVinoSession(path, precision="f32"))
+            if not quick:
+                runners[f"yolox_nano_standin@{size}/ov_fp32"] = YoloxDetector(
+                    path, session=OpenVinoSession(path, precision="f32"))
             runners[f"yolox_nano_standin@{size}/ov_bf16"] = YoloxDetector(
                 path, session=OpenVinoSession(path, precision="bf16"))
     for det in runners.values():
@@ -830,7 +832,10 @@ def markdown(res: dict) -> str:
                          + f" | {r.get('orientation_coverage', '-')} | {r['peak_rss_mb']:.0f} | "
                            f"{r.get('load', {}).get('other_cpu_share')} |")
     if res.get("targets"):
-        lines += ["", "## Targets", "", "| target | variant | value | pass |", "|---|---|---|---|"]
+        lines += ["", "## Targets", ""]
+        if not res["targets"][0].get("applies", True):
+            lines += [f"(model `{res['settings']['config']}`: the targets are for `vits`; shown for the format only)", ""]
+        lines += ["| target | variant | value | pass |", "|---|---|---|---|"]
         for c in res["targets"]:
             lines.append(f"| {c['target']} | {c['variant']} | {c['value']} | {'yes' if c['pass'] else 'NO'} |")
     lines += ["", "Random-init weights: latencies are real, drift on random weights is a weak test. "
@@ -873,6 +878,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--per-block", type=int, help="timed calls per variant per round (default 3; 2 with --quick)")
     p.add_argument("--frames", type=int, help="pipeline frames per run (default 300; 12 with --quick)")
     p.add_argument("--no-pipeline", action="store_true", help="skip the pipeline runs")
+    p.add_argument("--pipeline-runs", help="comma-separated pipeline run tags to keep (e.g. best-1p,best-3p,rr-3p; "
+                   "'hoe-infer' for the CLI run); default all")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pipeline-worker", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--worker-output", type=Path, help=argparse.SUPPRESS)
@@ -959,8 +966,11 @@ def run(args) -> dict:
         from export.quantize import calibration_crops_from_video
 
         n_calib, n_drift = (8, 6) if quick else (64, 24)
-        step = max(1, box_frames // (n_calib + n_drift))
-        crops = calibration_crops_from_video(video, boxes, n_calib + n_drift, every=step)
+        n_total = 2 * max(n_calib, n_drift)  # alternate crops go to calibration and to drift/timing
+        per_frame_boxes = read_boxes(boxes)
+        avg = sum(len(b) for b in per_frame_boxes.values()) / max(1, len(per_frame_boxes))
+        step = max(1, int(box_frames * avg / n_total))  # spread the crops over the whole clip
+        crops = calibration_crops_from_video(video, boxes, n_total, every=step)
         calib, test_crops = crops[0::2][:n_calib], crops[1::2][:n_drift]
         if len(test_crops) < 3:
             test_crops = crops[:3]
@@ -983,18 +993,19 @@ def run(args) -> dict:
         cap = cv2.VideoCapture(str(video))
         ok, frame = cap.read()
         cap.release()
-        res["detector"] = bench_detector(det_paths, frame, rounds, per_block, log)
+        res["detector"] = bench_detector(det_paths, frame, rounds, per_block, log, quick)
         del model
         # 4. pipeline
         res["pipeline"] = []
         if not args.no_pipeline:
             n_frames = min(frames_wanted, box_frames)
-            per_frame = read_boxes(boxes)
-            slot_boxes = {p: write_boxes(cache / f"slots{p}.jsonl", person_slots(per_frame, n_frames, p))
+            slot_boxes = {p: write_boxes(cache / f"slots{p}.jsonl", person_slots(per_frame_boxes, n_frames, p))
                           for p in (1, 3)}
             frame_hw = frame.shape[:2]
             specs = pipeline_specs(args, variants, files, det_paths[416], video, slot_boxes, frame_hw, n_frames,
                                    cache)
+            keep = set(args.pipeline_runs.split(",")) if args.pipeline_runs else None
+            specs = [sp for sp in specs if keep is None or sp["tag"] in keep]
             for spec in specs:
                 log(f"pipeline {spec['tag']} ({n_frames} frames), load {loadavg()}")
                 with LoadMeter() as meter:
@@ -1006,6 +1017,7 @@ def run(args) -> dict:
                          detector=f"yolox-nano stand-in@416 ({spec['detector_backend']}{det_prec}) + bg boxes",
                          runner="bench worker", load=meter.summary())
                 res["pipeline"].append(r)
+        if not args.no_pipeline and (keep is None or "hoe-infer" in keep):
             # the real CLI, for its own peak RSS (boxes from the file: its detect stage costs ~0)
             cmd = [sys.executable, "-m", "runtime.cli", "--video", str(video), "--model", str(files["int8_dyn"]),
                    "--boxes", str(slot_boxes[3]), "--output-json", str(cache / "cli.jsonl"),
@@ -1020,6 +1032,8 @@ def run(args) -> dict:
             res["pipeline"].append(r)
         res["machine"]["loadavg_end"] = loadavg()
         res["targets"] = target_checks(res)
+        for c in res["targets"]:  # the targets are about the official model size
+            c["applies"] = config == "vits"
         res["settings"]["wall_s"] = round(time.perf_counter() - t_all, 1)
         return res
     finally:
