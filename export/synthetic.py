@@ -46,6 +46,7 @@ from export.annotations import to_wholebody_annotation
 from runtime.errors import HoeError
 
 IMAGE_HW = (240, 320)
+MARK_COLORS = ((255, 255, 255), (0, 230, 255), (255, 255, 0), (60, 60, 255), (20, 20, 20))  # BGR
 VIEWS = ("full", "legs", "upper", "edge", "occluder")
 VIEW_PROBS = (0.40, 0.15, 0.10, 0.15, 0.20)
 MASK_SCALE = 0.25  # resolution of the silhouette used to measure occlusion
@@ -126,9 +127,8 @@ def random_appearance(rng: np.random.Generator) -> Appearance:
     skin = tuple(int(np.clip(c + rng.integers(-15, 16), 0, 255)) for c in skin_tones[rng.integers(len(skin_tones))])
     hair = tuple(int(v) for v in rng.integers(10, 90, 3))
     shirt = color()
-    mark = tuple(int(255 - v) for v in shirt)  # contrasting mark
-    if sum(abs(a - b) for a, b in zip(mark, shirt)) < 200:
-        mark = (255, 255, 255) if sum(shirt) < 380 else (20, 20, 20)
+    # a bright chest mark, the palette colour furthest from the shirt: the front must be easy to see
+    mark = max(MARK_COLORS, key=lambda m: sum(abs(a - b) for a, b in zip(m, shirt)))
     return Appearance(skin=skin, hair=hair, shirt=shirt, pants=color(15, 200), shoes=color(10, 110),
                       mark=mark, long_sleeves=bool(rng.random() < 0.5), mark_square=bool(rng.random() < 0.5))
 
@@ -215,8 +215,8 @@ def pose_skeleton(pose: Pose) -> Skeleton:
     torso = _box(d, -d, sh_half + 0.03 * s, top + 0.03 * s, hip_half + 0.06 * s, hip_h + 0.1 * s)
     pelvis = _box(0.9 * d, -0.9 * d, hip_half + 0.065 * s, hip_h + 0.12 * s, hip_half + 0.07 * s, hip_h - 0.08 * s)
     return Skeleton(joints=j, head_center=head_c, head_radius=head_r, neck_base=neck_base, hands=hands,
-                    torso=torso, pelvis=pelvis, mark_center=np.array([d + 0.002, 0.0, top - 0.17 * s]),
-                    mark_radius=0.07 * s)
+                    torso=torso, pelvis=pelvis, mark_center=np.array([d + 0.002, 0.0, top - 0.2 * s]),
+                    mark_radius=0.14 * s)
 
 
 @dataclass
