@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass
 
 from runtime.errors import HoeError
+from runtime.session import DEVICES
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_BROKEN, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 PROGRESS_EVERY_S = 0.5  # progress refresh on a terminal
@@ -45,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     people.add_argument("--detector", metavar="PATH", help="YOLOX ONNX person detector (official release file)")
     people.add_argument("--boxes", metavar="FILE",
                         help='person boxes from outside: JSON lines {"frame": i, "boxes": [[x1,y1,x2,y2,score?]]}')
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--device", choices=DEVICES, default="cpu",
+                   help="cpu / cuda (onnxruntime), or openvino / openvino-f32 (optional extra; the fastest on "
+                        "Intel CPUs with AMX: use the static int8 file from python -m export.quantize)")
     p.add_argument("--output-json", metavar="PATH|-", help="JSON lines, one object per frame ('-' = stdout)")
     p.add_argument("--output-video", metavar="PATH", help="annotated video (mp4v)")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")

@@ -128,9 +128,12 @@ class HoeEstimator:
     """A Part-HOE ONNX model on CPU or CUDA, configured from its own metadata."""
 
     def __init__(self, model_path: str | Path, device: str = "cpu", sess_options: ort.SessionOptions | None = None,
-                 warn_untrained: bool = True, shared_pool: bool = False):
+                 warn_untrained: bool = True, shared_pool: bool = False, session=None):
+        """``session``: an already-open session (onnxruntime, or runtime.backend_openvino.OpenVinoSession);
+        by default one is made for ``device`` (cpu, cuda, openvino, openvino-f32)."""
         self.path = Path(model_path)
-        self.session = make_session(self.path, device, shared_pool=shared_pool, sess_options=sess_options)
+        self.session = session or make_session(self.path, device, shared_pool=shared_pool,
+                                               sess_options=sess_options)
         self.meta = parse_meta(self.session.get_modelmeta().custom_metadata_map, self.path)
         self.provider = active_provider(self.session)
         self._check_io()

@@ -175,6 +175,9 @@ class Pipeline:
         """Run each model a few times on blank input (the first onnxruntime runs are slow), then clear
         the timers. Touches no tracking state."""
         h, w = self.estimator.input_hw
+        compile_batches = getattr(self.estimator.session, "compile_batches", None)
+        if compile_batches is not None:  # OpenVINO: compile the likely person counts now, not mid-stream
+            compile_batches(range(1, (self.config.max_crops or 3) + 1))
         for _ in range(runs):
             if self.uses_detector:
                 self.detector(np.zeros((*frame_hw, 3), np.uint8))

@@ -57,6 +57,9 @@ def session_options(shared_pool: bool = False, intra_threads: int | None = None)
     return so
 
 
+DEVICES = ("cpu", "cuda", "openvino", "openvino-f32")
+
+
 def providers_for(device: str) -> list:
     if device == "cpu":
         return [CPU]
@@ -66,15 +69,22 @@ def providers_for(device: str) -> list:
                            "(install onnxruntime-gpu with a matching CUDA/cuDNN, or use --device cpu)")
         # HEURISTIC: no cuDNN re-benchmark each time a new batch size (person count) appears
         return [(CUDA, {"cudnn_conv_algo_search": "HEURISTIC"}), CPU]
-    raise HoeError(f"unknown device {device!r}: use cpu or cuda")
+    raise HoeError(f"unknown device {device!r}: use one of {', '.join(DEVICES)}")
 
 
 def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = False,
                  sess_options: ort.SessionOptions | None = None) -> ort.InferenceSession:
-    """Open an ONNX model. Missing files, non-ONNX files and an unusable CUDA provider are HoeErrors."""
+    """Open an ONNX model. Missing files, non-ONNX files and an unusable CUDA provider are HoeErrors.
+
+    ``device="openvino"`` (bf16 where the CPU has it, int8 layers in int8) or ``"openvino-f32"`` returns a
+    runtime.backend_openvino.OpenVinoSession, which offers the same interface (the optional extra
+    ``pip install .[openvino]``; several times faster on CPUs with AMX, see bench/README.md)."""
     path = Path(path)
     if not path.is_file():
         raise HoeError(f"model not found: {path}")
+    if device in ("openvino", "openvino-f32"):
+        from runtime.backend_openvino import OpenVinoSession
+        return OpenVinoSession(path, precision="bf16" if device == "openvino" else "f32")
     providers = providers_for(device)
     so = sess_options or session_options(shared_pool)
     try:

@@ -37,3 +37,20 @@ def test_device_errors():
     if "CUDAExecutionProvider" not in ort.get_available_providers():
         with pytest.raises(HoeError, match="no CUDA provider"):
             make_session(__file__, device="cuda")
+
+
+def test_openvino_device_matches_onnxruntime(tmp_path):
+    pytest.importorskip("openvino")
+    import numpy as np
+
+    from runtime.estimator import HoeEstimator
+
+    model = tmp_path / "t.onnx"
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(model)]) == 0
+    x = np.random.default_rng(0).standard_normal((2, 3, 256, 192)).astype(np.float32)
+    ref = HoeEstimator(model).infer(x)
+    ov = HoeEstimator(model, device="openvino-f32")
+    assert ov.provider != "CPUExecutionProvider"
+    got = ov.infer(x)
+    assert np.abs(got.orientation - ref.orientation).max() < 1e-4
+    assert np.abs(got.confidence - ref.confidence).max() < 1e-4
