@@ -29,8 +29,11 @@ OFFICIAL = ROOT / "models" / "parthoe_s.pth"
 YOLOX = ROOT / "models" / "yolox_nano.onnx"
 CACHE = ROOT / ".cache" / "demo"
 # The synthetic recipe; bump the version when it changes so a stale cached model is not reused.
-RECIPE = dict(version="tiny-synthetic-v1", train_count=3000, val_count=300, seed=0, config="tiny", epochs=6,
-              batch_size=32, freeze="none", flip=True)
+# Sized to train in about 3 minutes on 2 idle cores. It does NOT yet give a useful model: a tiny ViT from
+# scratch on CPU-minutes of synthetic data stays near chance (~85 deg MAE, see the training issue's note);
+# the demo shows the whole pipeline working, and says so. The official checkpoint is what gives real angles.
+RECIPE = dict(version="tiny-synthetic-v2", train_count=600, val_count=100, seed=0, config="tiny", epochs=2,
+              batch_size=16, freeze="none", flip=True)
 # --quick: the same steps at toy size (a smoke test of the whole job; the model learns little)
 QUICK_RECIPE = dict(RECIPE, version="tiny-synthetic-quick", train_count=64, val_count=16, epochs=1, batch_size=16)
 
@@ -113,8 +116,9 @@ def run(out: Path, cache: Path, retrain: bool = False, quick: bool = False) -> i
             import shutil
             shutil.rmtree(cache / recipe["version"], ignore_errors=True)
         model = synthetic_model(cache, recipe)
-        which = (f"a small Part-HOE ({recipe['config']} config) trained on synthetic images, {model}; put the "
-                 f"official parthoe_s.pth in {OFFICIAL.parent}/ to use the real model")
+        which = (f"a small Part-HOE ({recipe['config']} config) trained on synthetic images, {model} (a "
+                 f"pipeline check, not an accurate model); put the official parthoe_s.pth in {OFFICIAL.parent}/ "
+                 f"to use the real model")
     log(f"model: {which}")
     clip_dir = out / "clip"
     video = render_video(clip_dir)
