@@ -30,7 +30,7 @@ import logging
 import numpy as np
 
 from runtime.errors import HoeError
-from runtime.estimator import HoeEstimator, parse_meta
+from runtime.estimator import HoeEstimator
 
 log = logging.getLogger(__name__)
 
@@ -180,23 +180,11 @@ class OpenVinoSession:
 
 
 class OpenVinoHoeEstimator(HoeEstimator):
-    """``HoeEstimator`` (same metadata checks, ``infer``, ``estimate``, ``normalizer``) on an OpenVinoSession.
-
-    HoeEstimator builds its onnxruntime session in ``__init__``; this subclass builds an OpenVinoSession
-    instead and then sets up the same fields. (If HoeEstimator grows a ``session=`` argument, as the
-    detector has, this class reduces to ``HoeEstimator(path, session=OpenVinoSession(path))``.)
-    """
+    """``HoeEstimator`` on an OpenVinoSession, with chosen batch sizes compiled up front (the same as
+    ``HoeEstimator(path, device="openvino")`` plus the thread count and the precompiled shapes)."""
 
     def __init__(self, model_path: str | Path, precision: str | None = None, threads: int | None = None,
                  warn_untrained: bool = True, compile_batches=(1,)):
-        self.path = Path(model_path)
-        self.session = OpenVinoSession(self.path, threads=threads, precision=precision)
-        self.meta = parse_meta(self.session.get_modelmeta().custom_metadata_map, self.path)
-        self.provider = PROVIDER
-        self._check_io()
-        self._outputs = [o for o in ("orientation", "confidence", "heatmaps") if o in self._output_names]
-        self._input_dtype = np.float16 if self._input_type == "tensor(float16)" else np.float32
-        self.session.compile_batches(compile_batches)
-        if warn_untrained and not self.meta.trained:
-            log.warning("%s has RANDOM-INIT weights: its orientations and confidences are meaningless.",
-                        self.path.name)
+        session = OpenVinoSession(model_path, threads=threads, precision=precision)
+        super().__init__(model_path, warn_untrained=warn_untrained, session=session)
+        session.compile_batches(compile_batches)
