@@ -25,14 +25,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import logging
 
 import numpy as np
 
 from runtime.errors import HoeError
 from runtime.estimator import HoeEstimator
 
-log = logging.getLogger(__name__)
 
 PROVIDER = "OpenVINO-CPU"
 PRECISIONS = (None, "f32", "bf16")
