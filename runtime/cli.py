@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output-video", metavar="PATH", help="annotated video (mp4v)")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
     p.add_argument("--detect-every", type=int, default=1, metavar="K",
-                   help="run the detector on every K-th frame and propagate tracks in between (default 1)")
+                   help="run the detector on every K-th frame and propagate tracks in between (default 1; "
+                        "2 gave +24%% FPS for 3 persons on 2 cores, bench/README.md)")
     p.add_argument("--max-crops", type=int, metavar="N",
                    help="HOE budget: at most N persons estimated per frame, round-robin (default: all)")
     p.add_argument("--min-confidence", type=float, default=0.0,
