@@ -112,3 +112,12 @@ def test_user_errors(data_dir, full_run, tmp_path, capsys):
             train(_cfg(data_dir, tmp_path / "m"))
     finally:
         (tmp_path / "moved.jpg").rename(data_dir / "train" / "images" / "000003.jpg")
+
+
+def test_cross_entropy_option_starts_lambda_at_its_own_scale(data_dir, tmp_path):
+    result = train(_cfg(data_dir, tmp_path, epochs=1, max_steps=1, hoe_loss="ce"))
+    assert len(result.step_losses) == 1
+    # one budget update from DeVries & Taylor's 0.1 (the MSE's start is 1e-5)
+    assert result.epochs[0].lam in (pytest.approx(0.1 / 1.01), pytest.approx(0.1 / 0.99))
+    saved = torch.load(tmp_path / "checkpoint.pth", weights_only=True)["train_config"]
+    assert saved["hoe_loss"] == "ce"
