@@ -232,6 +232,9 @@ def part_hoe_small(**overrides) -> PartHOE:
 def freeze_like_reference(model: PartHOE, frozen_stages: int = 9, freeze_ffn: bool = True) -> PartHOE:
     """Freeze as the official training does: patch_embed, pos_embed, blocks 1-9 entirely and norm2+mlp of
     every block. Trainable then: norm1+attn of blocks 0, 10, 11, last_norm and the whole decoder."""
+    if not 0 <= frozen_stages < len(model.blocks):
+        raise ValueError(f"frozen_stages must be in [0, {len(model.blocks) - 1}] for a {len(model.blocks)}-block "
+                         f"model, got {frozen_stages} (the reference's 9 is for the 12-block ViT-S)")
     model.frozen_stages = frozen_stages
     model.freeze_ffn = freeze_ffn
     model.train(model.training)

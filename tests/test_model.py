@@ -161,3 +161,9 @@ def test_pos_embed_slot_zero_reaches_every_token(vits):
 def test_other_input_sizes_are_refused(vits):
     with pytest.raises(ValueError, match="256x192"):
         vits(torch.zeros(1, 3, 224, 224))
+
+
+def test_freezing_a_shallow_model_needs_a_valid_stage_count():
+    with pytest.raises(ValueError, match="frozen_stages must be in \\[0, 3\\]"):
+        freeze_like_reference(part_hoe("tiny"))
+    freeze_like_reference(part_hoe("tiny"), frozen_stages=1)
