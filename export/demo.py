@@ -28,14 +28,16 @@ ROOT = Path(__file__).resolve().parent.parent
 OFFICIAL = ROOT / "models" / "parthoe_s.pth"
 YOLOX = ROOT / "models" / "yolox_nano.onnx"
 CACHE = ROOT / ".cache" / "demo"
-# The synthetic recipe; bump the version when it changes so a stale cached model is not reused.
-# Sized to train in about 3 minutes on 2 idle cores. It does NOT yet give a useful model: a tiny ViT from
-# scratch on CPU-minutes of synthetic data stays near chance (~85 deg MAE, see the training issue's note);
-# the demo shows the whole pipeline working, and says so. The official checkpoint is what gives real angles.
-RECIPE = dict(version="tiny-synthetic-v2", train_count=600, val_count=100, seed=0, config="tiny", epochs=2,
-              batch_size=16, freeze="none", flip=True)
+# The synthetic recipe; bump the version when it changes so a stale cached model is not reused. It is the
+# training issue's proof run: the tiny config from random init (sin-cos position codes), hinted cross-entropy,
+# heatmap loss weighted onto the same scale, lr 3e-3 with warm-up and cosine decay, flips, bf16 autocast on
+# CPUs that have it, on the "plain" synthetic style. About 6-8 minutes on 2 idle cores, first run only.
+RECIPE = dict(version="tiny-synthetic-v3", style="plain", train_count=4000, val_count=300, seed=0, config="tiny",
+              epochs=12, batch_size=32, freeze="none", flip=True, hoe_loss="ce", heatmap_weight=1000.0, lr=3e-3,
+              lr_schedule="cosine", warmup_steps=100, crop_policy="full", val_protocol="full")
 # --quick: the same steps at toy size (a smoke test of the whole job; the model learns little)
-QUICK_RECIPE = dict(RECIPE, version="tiny-synthetic-quick", train_count=64, val_count=16, epochs=1, batch_size=16)
+QUICK_RECIPE = dict(RECIPE, version="tiny-synthetic-quick", train_count=64, val_count=16, epochs=1, batch_size=16,
+                    warmup_steps=0)
 
 
 def log(msg: str) -> None:
@@ -68,11 +70,15 @@ def synthetic_model(cache: Path, recipe: dict) -> Path:
     t0 = time.time()
     log(f"no official checkpoint at {OFFICIAL}: training a small Part-HOE on synthetic images "
         f"(first run only, a few minutes; cached in {work})")
-    generate_dataset(data / "train", recipe["train_count"], seed=recipe["seed"])
-    generate_dataset(data / "val", recipe["val_count"], seed=recipe["seed"] + 1000)
+    generate_dataset(data / "train", recipe["train_count"], seed=recipe["seed"], style=recipe["style"])
+    generate_dataset(data / "val", recipe["val_count"], seed=recipe["seed"] + 1000, style=recipe["style"])
     args = ["--data", str(data / "train"), "--val", str(data / "val"), "--out", str(work / "run"),
             "--config", recipe["config"], "--init", "random", "--freeze", recipe["freeze"],
-            "--epochs", str(recipe["epochs"]), "--batch-size", str(recipe["batch_size"])]
+            "--epochs", str(recipe["epochs"]), "--batch-size", str(recipe["batch_size"]),
+            "--hoe-loss", recipe["hoe_loss"], "--heatmap-weight", str(recipe["heatmap_weight"]),
+            "--lr", str(recipe["lr"]), "--lr-schedule", recipe["lr_schedule"],
+            "--warmup-steps", str(recipe["warmup_steps"]), "--crop-policy", recipe["crop_policy"],
+            "--val-protocol", recipe["val_protocol"]]
     if recipe["flip"]:
         args.append("--flip")
     if train(args) != 0:

@@ -144,9 +144,10 @@ class LossTerms:
 def part_hoe_loss(heatmaps: torch.Tensor | None, orientation_logits: torch.Tensor, conf: torch.Tensor,
                   target_heatmaps: torch.Tensor | None, target_weight: torch.Tensor | None,
                   label: torch.Tensor, lam: LambdaBudget, hint_mask: torch.Tensor,
-                  hoe_loss: str = "mse") -> LossTerms:
-    """L = L_hoe + L_2d + lambda * L_conf for one batch; updates ``lam`` first (spec §5.2 order).
-    ``hoe_loss``: "mse" (the reference) or "ce" (see the module docstring).
+                  hoe_loss: str = "mse", heatmap_weight: float = 1.0) -> LossTerms:
+    """L = L_hoe + w * L_2d + lambda * L_conf for one batch; updates ``lam`` first (spec §5.2 order).
+    ``hoe_loss``: "mse" (the reference) or "ce" (see the module docstring). ``heatmap_weight`` w is 1 in the
+    reference; the logged ``l_2d`` is the unweighted term.
 
     The softmax is taken in float32 so the loss is the same under autocast. Without heatmaps (a model built
     with_heatmaps=False) L_2d is 0.
@@ -163,7 +164,7 @@ def part_hoe_loss(heatmaps: torch.Tensor | None, orientation_logits: torch.Tenso
         l_2d = joints_mse_loss(heatmaps, target_heatmaps, target_weight)
     else:
         l_2d = torch.zeros((), device=l_hoe.device)
-    total = l_hoe + l_2d + lam_value * l_conf
+    total = l_hoe + heatmap_weight * l_2d + lam_value * l_conf
     return LossTerms(total=total, l_hoe=float(l_hoe.detach()), l_2d=float(l_2d.detach()),
                      l_conf=float(l_conf.detach()), lam=lam_value)
 

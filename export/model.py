@@ -217,6 +217,46 @@ class PartHOE(nn.Module):
                         p.requires_grad = False
 
 
+def sincos_position_embedding(dim: int, grid_hw: tuple[int, int], temperature: float = 10000.0) -> torch.Tensor:
+    """Fixed 2D sine-cosine position codes [H*W, dim] (row-major tokens): a quarter of the channels each for
+    sin(x w), cos(x w), sin(y w), cos(y w) with w_k = temperature^(-k / (dim/4)), as in MAE / MoCo v3."""
+    if dim % 4:
+        raise ValueError(f"embed_dim must be divisible by 4 for 2D sin-cos codes, got {dim}")
+    gh, gw = grid_hw
+    ys, xs = torch.meshgrid(torch.arange(gh, dtype=torch.float64), torch.arange(gw, dtype=torch.float64),
+                            indexing="ij")
+    quarter = dim // 4
+    omega = temperature ** (-torch.arange(quarter, dtype=torch.float64) / quarter)
+    x = xs.reshape(-1, 1) * omega
+    y = ys.reshape(-1, 1) * omega
+    return torch.cat([x.sin(), x.cos(), y.sin(), y.cos()], dim=1).to(torch.float32)
+
+
+@torch.no_grad()
+def init_for_scratch_training(model: PartHOE) -> PartHOE:
+    """Re-initialise a model that is trained from random weights (no pretrain), as ViTs trained from scratch
+    are (timm / MAE): Linear weights N(0, 0.02) (trunc_normal_, as timm), zero biases, LayerNorms 1 / 0, and
+    pos_embed set to 2D sin-cos codes (slot 0, added to every token, zero), which training then adjusts.
+
+    Why: with PyTorch's default init the position signal (trunc-normal 0.02) is about 30x weaker than the
+    patch features, and a small ViT trained for CPU-minutes then learns front from back but not image-left
+    from image-right facing, which needs to know where a cue sits. On the synthetic proof set the sin-cos
+    start took held-out MAE from ~60 deg to ~28 deg in the same 1,050 steps (export/train.py docstring).
+    Loading any checkpoint overwrites all of this.
+    """
+    for m in model.modules():
+        if isinstance(m, nn.Linear):
+            nn.init.trunc_normal_(m.weight, std=0.02)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.LayerNorm):
+            nn.init.ones_(m.weight)
+            nn.init.zeros_(m.bias)
+    model.pos_embed.zero_()
+    model.pos_embed[0, 1:] = sincos_position_embedding(model.pos_embed.shape[-1], model.grid_hw)
+    return model
+
+
 def part_hoe(config: str = "vits", **overrides) -> PartHOE:
     """Build a named configuration (see CONFIGS); keyword overrides win."""
     if config not in CONFIGS:

@@ -6,7 +6,10 @@ images. A small model trained on these images must learn orientation from the sa
 
 The figure (body frame: a = forward, b = left, h = up, metres) is a walking stick-and-box person: capsule
 limbs, a box torso with a chest mark on the front only, a hair-coloured head sphere with a skin face decal,
-eyes and mouth on the front, shoes pointing forward. It is bilaterally symmetric, so a horizontal flip with
+eyes and mouth on the front, shoes pointing forward, and usually (p 0.75 each) a cap whose brim points
+forward and a backpack: parts that stick out of the silhouette toward the front or the back, so a figure
+facing image-left (90) and one facing image-right (270) differ in their outline, not only in small face
+details. Without them a small ViT trained for minutes tells 0 from 180 but not 90 from 270. It is bilaterally symmetric, so a horizontal flip with
 theta -> 360 - theta is an exact augmentation. Rendering is OpenCV's 2D primitives on perspective-projected
 3D parts, far to near (painter's algorithm), with per-part Lambert shading from a random light.
 
@@ -48,7 +51,12 @@ from runtime.errors import HoeError
 IMAGE_HW = (240, 320)
 MARK_COLORS = ((255, 255, 255), (0, 230, 255), (255, 255, 0), (60, 60, 255), (20, 20, 20))  # BGR
 VIEWS = ("full", "legs", "upper", "edge", "occluder")
+# "varied": random outfits on cluttered backgrounds (the hard set); "plain": one outfit on smooth
+# backgrounds, the set a small ViT from random init learns in CPU-minutes (the training proof)
+STYLES = ("varied", "plain")
 VIEW_PROBS = (0.40, 0.15, 0.10, 0.15, 0.20)
+CAP_PROB = 0.75
+BACKPACK_PROB = 0.75
 MASK_SCALE = 0.25  # resolution of the silhouette used to measure occlusion
 SHIFT = 2  # OpenCV sub-pixel bits for drawing
 ONE = 1 << SHIFT
@@ -106,6 +114,8 @@ class Appearance:
     mark: tuple
     long_sleeves: bool
     mark_square: bool
+    cap: tuple | None = None  # colour of a cap brim pointing forward (None: no cap)
+    backpack: tuple | None = None  # colour of a backpack on the back (None: no backpack)
 
 
 @dataclass
@@ -119,6 +129,20 @@ class Pose:
     height: float = 1.0  # body size factor (1 = 1.75 m)
 
 
+def kit_appearance(rng: np.random.Generator) -> Appearance:
+    """The "plain" style's figure: one outfit (blue shirt with a white chest mark, dark trousers, orange
+    shoes, red cap, yellow backpack), each colour jittered by up to +-20 per channel."""
+    def jit(c):
+        return tuple(int(np.clip(v + rng.integers(-20, 21), 0, 255)) for v in c)
+
+    app = random_appearance(rng)
+    app.shirt, app.pants, app.shoes, app.mark = jit((150, 90, 40)), jit((60, 50, 40)), jit((0, 140, 255)), \
+        (255, 255, 255)
+    app.cap = jit((40, 40, 220)) if app.cap is not None else None
+    app.backpack = jit((40, 210, 230)) if app.backpack is not None else None
+    return app
+
+
 def random_appearance(rng: np.random.Generator) -> Appearance:
     def color(lo=20, hi=235):
         return tuple(int(v) for v in rng.integers(lo, hi, 3))
@@ -129,8 +153,15 @@ def random_appearance(rng: np.random.Generator) -> Appearance:
     shirt = color()
     # a bright chest mark, the palette colour furthest from the shirt: the front must be easy to see
     mark = max(MARK_COLORS, key=lambda m: sum(abs(a - b) for a, b in zip(m, shirt)))
-    return Appearance(skin=skin, hair=hair, shirt=shirt, pants=color(15, 200), shoes=color(10, 110),
-                      mark=mark, long_sleeves=bool(rng.random() < 0.5), mark_square=bool(rng.random() < 0.5))
+    app = Appearance(skin=skin, hair=hair, shirt=shirt, pants=color(15, 200), shoes=color(10, 110),
+                     mark=mark, long_sleeves=bool(rng.random() < 0.5), mark_square=bool(rng.random() < 0.5))
+    # the two parts that stick out forward / backward make left- and right-facing views easy to tell apart
+    # (the chest mark and the face only show from the front)
+    if rng.random() < CAP_PROB:
+        app.cap = color()
+    if rng.random() < BACKPACK_PROB:
+        app.backpack = color()
+    return app
 
 
 def random_pose(rng: np.random.Generator) -> Pose:
@@ -154,6 +185,8 @@ class Skeleton:
     pelvis: np.ndarray  # (8, 3)
     mark_center: np.ndarray
     mark_radius: float
+    brim: np.ndarray  # (8, 3) box corners of a cap brim in front of the forehead
+    backpack: np.ndarray  # (8, 3) box corners of a backpack behind the torso
 
 
 def _sphere_dir(az: float, el: float) -> np.ndarray:
@@ -214,9 +247,14 @@ def pose_skeleton(pose: Pose) -> Skeleton:
     d = 0.1 * s
     torso = _box(d, -d, sh_half + 0.03 * s, top + 0.03 * s, hip_half + 0.06 * s, hip_h + 0.1 * s)
     pelvis = _box(0.9 * d, -0.9 * d, hip_half + 0.065 * s, hip_h + 0.12 * s, hip_half + 0.07 * s, hip_h - 0.08 * s)
+    brim_h = head_c[2] + 0.45 * head_r
+    brim = _box(head_c[0] + 1.75 * head_r, head_c[0] + 0.2 * head_r, 0.8 * head_r, brim_h + 0.012 * s,
+                0.8 * head_r, brim_h - 0.012 * s)
+    backpack = _box(-d - 0.004 * s, -d - 0.13 * s, sh_half - 0.02 * s, top - 0.04 * s, hip_half + 0.04 * s,
+                    top - 0.4 * s)
     return Skeleton(joints=j, head_center=head_c, head_radius=head_r, neck_base=neck_base, hands=hands,
                     torso=torso, pelvis=pelvis, mark_center=np.array([d + 0.002, 0.0, top - 0.2 * s]),
-                    mark_radius=0.14 * s)
+                    mark_radius=0.14 * s, brim=brim, backpack=backpack)
 
 
 @dataclass
@@ -379,6 +417,9 @@ def build_parts(sk: Skeleton, placement: Placement, app: Appearance, light: Ligh
         ring = np.stack([np.zeros_like(ang), np.cos(ang), np.sin(ang)], axis=1) * sk.mark_radius
         torso_part.decals.append(Part("poly", 0.0, app.mark, corners=placement.to_camera(sk.mark_center + ring)))
     parts.append(torso_part)
+    if app.backpack is not None:
+        pack = placement.to_camera(sk.backpack)
+        parts.append(Part("box", float(pack.mean(axis=0)[2]), app.backpack, corners=pack))
     pelvis = placement.to_camera(sk.pelvis)
     parts.append(Part("box", float(pelvis.mean(axis=0)[2]) + 0.01, app.pants, corners=pelvis))
     head_c = placement.to_camera(sk.head_center)
@@ -403,6 +444,9 @@ def build_parts(sk: Skeleton, placement: Placement, app: Appearance, light: Ligh
                                                                         * _sphere_dir(az, el)), direction):
                 head.decals.append(Part("poly", 0.0, col, corners=patch))
     parts.append(head)
+    if app.cap is not None:
+        brim = placement.to_camera(sk.brim)
+        parts.append(Part("box", float(brim.mean(axis=0)[2]), app.cap, corners=brim))
     parts.sort(key=lambda p: -p.depth)
     return parts
 
@@ -415,6 +459,13 @@ def face_joint_visible(sk: Skeleton, placement: Placement, index: int) -> bool:
 
 
 # --- backgrounds, occluders, image effects ------------------------------------------------------------
+
+def plain_background(rng: np.random.Generator, hw: tuple[int, int]) -> np.ndarray:
+    """The "plain" style: a smooth gradient between four mid-range colours, no clutter."""
+    h, w = hw
+    small = rng.integers(60, 200, (2, 2, 3)).astype(np.uint8)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
 
 def random_background(rng: np.random.Generator, hw: tuple[int, int]) -> np.ndarray:
     h, w = hw
@@ -615,13 +666,17 @@ def _place(view: str, rng: np.random.Generator, ext, hw, cut: float) -> tuple[fl
 
 
 def render_sample(rng: np.random.Generator, hw: tuple[int, int] = IMAGE_HW, view: str | None = None,
-                  deg: float | None = None) -> Rendered:
-    """One random image of one figure at a random (or given) yaw and view."""
+                  deg: float | None = None, style: str = "varied") -> Rendered:
+    """One random image of one figure at a random (or given) yaw and view, in a STYLES style."""
+    if style not in STYLES:
+        raise HoeError(f"unknown synthetic style {style!r}; use one of {', '.join(STYLES)}")
+    appearance = kit_appearance if style == "plain" else random_appearance
+    background = plain_background if style == "plain" else random_background
     h, w = hw
     for _ in range(20):
         v = view or VIEWS[int(rng.choice(len(VIEWS), p=VIEW_PROBS))]
         d = float(rng.uniform(0.0, 360.0)) if deg is None else float(deg) % 360.0
-        pose, app, light = random_pose(rng), random_appearance(rng), random_light(rng)
+        pose, app, light = random_pose(rng), appearance(rng), random_light(rng)
         sk = pose_skeleton(pose)
         body_h = float(sk.head_center[2] + sk.head_radius)
         distance = float(rng.uniform(2.5, 7.0))
@@ -648,7 +703,7 @@ def render_sample(rng: np.random.Generator, hw: tuple[int, int] = IMAGE_HW, view
         occlusion, box = _silhouette(parts, cam, ext, hw, occluders)
         if box is None or occlusion > 0.9 or box[3] < 16 or box[2] < 6:
             continue
-        img = random_background(rng, hw)
+        img = background(rng, hw)
         fig_mask = np.zeros((h, w), np.uint8)
         for p in parts:
             _draw_part(img, fig_mask, p, cam, light, 1.0)
@@ -666,7 +721,7 @@ def render_sample(rng: np.random.Generator, hw: tuple[int, int] = IMAGE_HW, view
 
 
 def generate_dataset(out_dir, count: int, seed: int = 0, hw: tuple[int, int] = IMAGE_HW,
-                     jpeg_quality: int = 92, progress: bool = False) -> Path:
+                     jpeg_quality: int = 92, progress: bool = False, style: str = "varied") -> Path:
     """Write ``count`` images and their annotations in the layout export.annotations.find_dataset reads:
     out_dir/images/NNNNNN.jpg, out_dir/wholebody.json, out_dir/orientation.json."""
     if count <= 0:
@@ -677,7 +732,7 @@ def generate_dataset(out_dir, count: int, seed: int = 0, hw: tuple[int, int] = I
     images, anns, orientation = [], [], {}
     t0 = time.time()
     for i in range(count):
-        r = render_sample(rng, hw)
+        r = render_sample(rng, hw, style=style)
         image_id, ann_id = i + 1, 100000 + i + 1
         name = f"{image_id:06d}.jpg"
         cv2.imwrite(str(out / "images" / name), r.image, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
@@ -690,7 +745,8 @@ def generate_dataset(out_dir, count: int, seed: int = 0, hw: tuple[int, int] = I
     if progress:
         print(file=sys.stderr)
     with open(out / "wholebody.json", "w") as f:
-        json.dump({"info": {"description": f"parthoe-edge synthetic set, seed {seed}"}, "images": images,
+        json.dump({"info": {"description": f"parthoe-edge synthetic set, seed {seed}, style {style}"},
+                   "images": images,
                    "annotations": anns, "categories": [{"id": 1, "name": "person"}]}, f)
     with open(out / "orientation.json", "w") as f:
         json.dump(orientation, f)
@@ -743,8 +799,10 @@ def render_video(out_dir, seed: int = 0, fps: float = 15.0, hw: tuple[int, int] 
     rng = np.random.default_rng(seed)
     h, w = hw
     light = random_light(rng)
-    app = Appearance(skin=(150, 180, 225), hair=(30, 35, 45), shirt=(170, 90, 40), pants=(60, 50, 45),
-                     shoes=(30, 30, 30), mark=(40, 220, 250), long_sleeves=False, mark_square=False)
+    # the "plain" style's outfit (kit_appearance), which the demo's synthetic model is trained on
+    app = Appearance(skin=(150, 180, 225), hair=(30, 35, 45), shirt=(150, 90, 40), pants=(60, 50, 40),
+                     shoes=(0, 140, 255), mark=(255, 255, 255), long_sleeves=False, mark_square=False,
+                     cap=(40, 40, 220), backpack=(40, 210, 230))
     bg = random_background(np.random.default_rng(seed + 1), hw)
     bg[: int(0.55 * h)] = (200, 205, 210)
     bg[int(0.55 * h):] = (120, 130, 140)
@@ -824,6 +882,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--count", type=int, default=1000, help="number of images (one figure each)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--style", default="varied", choices=STYLES,
+                    help="varied: random outfits, cluttered backgrounds; plain: one outfit, smooth backgrounds")
     ap.add_argument("--video", action="store_true", help="write the demo clip (+ gt.json, boxes.jsonl) instead")
     ap.add_argument("--montage", metavar="PNG", help="also write a PNG grid of the first 24 images")
     args = ap.parse_args(argv)
@@ -833,7 +893,7 @@ def main(argv=None) -> int:
             path = render_video(args.out, args.seed)
             print(f"wrote {path} with gt.json and boxes.jsonl in {time.time() - t0:.1f}s")
             return 0
-        generate_dataset(args.out, args.count, args.seed, progress=True)
+        generate_dataset(args.out, args.count, args.seed, progress=True, style=args.style)
         if args.montage:
             save_montage(args.out, args.montage)
         print(f"wrote {args.count} images to {args.out} in {time.time() - t0:.1f}s")

@@ -9,7 +9,8 @@ The recipe is the reference's (spec §5), minus its bugs (spec §7):
 - losses: export/losses.py (L = L_hoe + L_2d + lambda * L_conf, hints on a random half of each batch,
   lambda by the budget rule, updated before each loss);
 - AdamW, lr 1e-3, weight decay 0.05, betas (0.9, 0.999), constant lr (the reference's milestones lie past
-  its last epoch), no clipping; only trainable tensors are handed to the optimiser (frozen ones never get
+  its last epoch), no clipping (``--lr-schedule cosine --warmup-steps N`` for runs from random init); only
+  trainable tensors are handed to the optimiser (frozen ones never get
   a gradient, so AdamW skips them either way);
 - freezing: ``freeze_like_reference`` (patch embed, pos embed, blocks 1-9, every block's FFN; for a
   shallower model blocks 1..depth-3, so the last two stay trainable) when starting from pretrained weights; ``--freeze none`` trains everything, which a random-init model needs (``auto``,
@@ -18,7 +19,8 @@ The recipe is the reference's (spec §5), minus its bugs (spec §7):
   which a randomly initialised model needs to learn orientation within minutes (export/losses.py);
 - data: export/data.py with the reference's crop policy by default; flip and scale jitter are off unless
   asked for; labels rounded to the nearest bin by default (``--label-rounding floor`` is the official one);
-- mixed precision on CUDA (bf16 where supported, else fp16 with a grad scaler); fp32 on CPU.
+- mixed precision on CUDA (bf16 where supported, else fp16 with a grad scaler); on CPU, bf16 autocast when
+  the CPU has native bf16 (AVX512-BF16 / AMX), else fp32; ``--amp off`` forces fp32.
 
 Outputs in --out: ``checkpoint.pth`` after every epoch (model, optimiser, lambda, grad scaler, epoch, RNG
 state, best val MAE: ``--resume`` continues exactly where it stopped), ``model_best.pth`` (a plain state
@@ -49,7 +51,7 @@ from export.annotations import load_dataset
 from export.checkpoint import load_parthoe_checkpoint, load_vitpose_pretrain, read_checkpoint
 from export.data import CROP_POLICIES, DataConfig, HoeDataset
 from export.losses import LAMBDA_START, LambdaBudget, part_hoe_loss, sample_hint_mask
-from export.model import CONFIGS, freeze_like_reference, part_hoe
+from export.model import CONFIGS, freeze_like_reference, init_for_scratch_training, part_hoe
 from runtime.errors import HoeError
 
 CLEAR_MAX_OCCLUSION = 0.05  # "clear": at most 5 % of the figure hidden
@@ -73,6 +75,8 @@ class TrainConfig:
     resume: str | None = None
     lr: float = 1e-3
     weight_decay: float = 0.05
+    lr_schedule: str = "constant"  # the reference's; "cosine": cosine decay to 0 over the run
+    warmup_steps: int = 0  # linear warm-up from lr/warmup to lr over this many optimiser steps
     freeze: str = "auto"
     crop_policy: str = "reference"
     lower_body_prob: float = 0.5
@@ -81,6 +85,7 @@ class TrainConfig:
     label_rounding: str = "round"
     hoe_loss: str = "mse"  # "ce": DeVries & Taylor's hinted cross-entropy (export/losses.py)
     lambda_start: float | None = None  # None: 1e-5 for mse (the reference), 0.1 for ce (DeVries & Taylor)
+    heatmap_weight: float = 1.0  # weight of L_2d (1 in the reference)
     val_protocol: str = "reference"
     workers: int = 0
     seed: int = 0
@@ -162,15 +167,41 @@ def pick_device(name: str) -> torch.device:
     return torch.device("cpu")
 
 
+def cpu_has_native_bf16() -> bool:
+    """True on CPUs with bf16 arithmetic (AVX512-BF16 or AMX), where CPU autocast bf16 runs ~1.8x faster
+    than fp32 for the tiny config (measured on this project's 2-core Xeon)."""
+    try:
+        return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    except AttributeError:  # private helpers: absent in other torch versions -> stay fp32
+        return False
+
+
 def amp_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None:
-    """None = fp32. Mixed precision only on CUDA (bf16 when the GPU has it, else fp16 + grad scaler)."""
-    if cfg.amp == "off" or device.type != "cuda":
-        if cfg.amp in ("bf16", "fp16") and device.type != "cuda":
-            raise HoeError(f"--amp {cfg.amp} needs --device cuda")
+    """None = fp32. CUDA: bf16 when the GPU has it, else fp16 + grad scaler. CPU: bf16 autocast when the CPU
+    has native bf16 ("auto") or when asked for ("bf16"); fp16 is CUDA-only."""
+    if cfg.amp == "off":
+        return None
+    if device.type != "cuda":
+        if cfg.amp == "fp16":
+            raise HoeError("--amp fp16 needs --device cuda (use --amp bf16 or off on a CPU)")
+        if cfg.amp == "bf16" or (cfg.amp == "auto" and cpu_has_native_bf16()):
+            return torch.bfloat16
         return None
     if cfg.amp == "bf16" or (cfg.amp == "auto" and torch.cuda.is_bf16_supported()):
         return torch.bfloat16
     return torch.float16
+
+
+def lr_factor(step: int, total_steps: int, schedule: str, warmup_steps: int) -> float:
+    """Multiplier of the base lr at optimiser step ``step`` (0-based) of ``total_steps``: linear warm-up
+    ((step + 1) / warmup), then constant or a cosine from 1 down to 0 at ``total_steps``."""
+    f = min(1.0, (step + 1) / warmup_steps) if warmup_steps > 0 else 1.0
+    if schedule == "cosine":
+        t = min(max(step - warmup_steps, 0) / max(total_steps - warmup_steps, 1), 1.0)
+        f *= 0.5 * (1.0 + math.cos(math.pi * t))
+    elif schedule != "constant":
+        raise HoeError(f"--lr-schedule must be constant or cosine, got {schedule!r}")
+    return f
 
 
 def build_model(cfg: TrainConfig, load_init: bool = True):
@@ -180,7 +211,8 @@ def build_model(cfg: TrainConfig, load_init: bool = True):
     model = part_hoe(name, **cfg.model_overrides)
     kind, _, path = cfg.init.partition(":")
     if kind == "random" and not path:
-        what = "random init"
+        init_for_scratch_training(model)
+        what = "random init (trunc-normal linears, 2D sin-cos position codes)"
     elif kind in ("vitpose", "parthoe") and path and not load_init:
         what = f"{cfg.init} (weights from the resumed checkpoint)"
     elif kind == "vitpose" and path:
@@ -303,7 +335,8 @@ def train(cfg: TrainConfig) -> TrainResult:
         saved = state["train_config"]
         # the model and data recipe come from the checkpoint; the data paths, epochs, device may change
         for key in ("config", "model_overrides", "init", "freeze", "crop_policy", "lower_body_prob", "flip",
-                    "scale_jitter", "label_rounding", "hoe_loss", "lambda_start", "seed", "lr", "weight_decay", "batch_size"):
+                    "scale_jitter", "label_rounding", "hoe_loss", "lambda_start", "seed", "lr", "weight_decay", "batch_size",
+                    "lr_schedule", "warmup_steps", "heatmap_weight"):
             if key in saved:
                 setattr(cfg, key, saved[key])
     torch.manual_seed(cfg.seed)
@@ -373,7 +406,11 @@ def train(cfg: TrainConfig) -> TrainResult:
         sums = {"loss": 0.0, "l_hoe": 0.0, "l_2d": 0.0, "l_conf": 0.0}
         steps = 0
         bar = ProgressLine(len(loader), f"epoch {epoch + 1}/{cfg.epochs}", cfg.progress)
+        schedule_steps = cfg.epochs * len(loader)  # the schedule spans --epochs, whatever --max-steps says
         for batch in loader:
+            factor = lr_factor(epoch * len(loader) + steps, schedule_steps, cfg.lr_schedule, cfg.warmup_steps)
+            for group in optimizer.param_groups:
+                group["lr"] = cfg.lr * factor
             images = batch["image"].to(device, non_blocking=True)
             heat_t = batch["heatmaps"].to(device, non_blocking=True)
             weight_t = batch["target_weight"].to(device, non_blocking=True)
@@ -382,7 +419,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                 heatmaps, logits, conf = model.forward_logits(images)
             hints = sample_hint_mask(len(images), device=device)
             terms = part_hoe_loss(heatmaps.float(), logits.float(), conf.float(), heat_t, weight_t, label, lam,
-                                  hints, hoe_loss=cfg.hoe_loss)
+                                  hints, hoe_loss=cfg.hoe_loss, heatmap_weight=cfg.heatmap_weight)
             if not math.isfinite(float(terms.total.detach())):
                 raise HoeError(f"the loss became {float(terms.total.detach())} at epoch {epoch + 1}, step "
                                f"{steps + 1}; lower --lr or check the data")
@@ -461,6 +498,9 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--resume", help="checkpoint.pth of an earlier run: continue it exactly")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--weight-decay", type=float, default=0.05)
+    p.add_argument("--lr-schedule", default="constant", choices=("constant", "cosine"),
+                   help="constant (the reference) or cosine decay to 0 over --epochs")
+    p.add_argument("--warmup-steps", type=int, default=0, help="linear lr warm-up over this many steps")
     p.add_argument("--freeze", default="auto", choices=("auto", "reference", "none"))
     p.add_argument("--crop-policy", default="reference", choices=CROP_POLICIES)
     p.add_argument("--lower-body-prob", type=float, default=0.5, help="for --crop-policy mixed")
@@ -473,6 +513,9 @@ def parse_args(argv=None) -> TrainConfig:
                         "learns far faster from random init)")
     p.add_argument("--lambda-start", type=float, default=None,
                    help="first lambda of the budget rule (default 1e-5 for mse, 0.1 for ce)")
+    p.add_argument("--heatmap-weight", type=float, default=1.0,
+                   help="weight of the joint-heatmap loss (1 in the reference; with --hoe-loss ce about 1000 "
+                        "puts it on the orientation loss's scale)")
     p.add_argument("--val-protocol", default="reference", choices=("full", "reference", "lower-body"))
     p.add_argument("--workers", type=int, default=0, help="data loader worker processes")
     p.add_argument("--seed", type=int, default=0)
@@ -484,9 +527,11 @@ def parse_args(argv=None) -> TrainConfig:
     a = p.parse_args(argv)
     return TrainConfig(data=a.data, out=a.out, val=a.val, init=a.init, config=a.config, epochs=a.epochs,
                        batch_size=a.batch_size, device=a.device, resume=a.resume, lr=a.lr,
+                       lr_schedule=a.lr_schedule, warmup_steps=a.warmup_steps,
                        weight_decay=a.weight_decay, freeze=a.freeze, crop_policy=a.crop_policy,
                        lower_body_prob=a.lower_body_prob, flip=a.flip, scale_jitter=a.scale_jitter,
                        label_rounding=a.label_rounding, hoe_loss=a.hoe_loss, lambda_start=a.lambda_start,
+                       heatmap_weight=a.heatmap_weight,
                        val_protocol=a.val_protocol,
                        workers=a.workers, seed=a.seed, amp=a.amp, max_steps=a.max_steps, threads=a.threads,
                        progress=not a.no_progress)

@@ -118,6 +118,10 @@ def test_total_loss_uses_lambda_updated_first():
     no_hm = part_hoe_loss(None, logits, c, None, None, y, LambdaBudget(value=0.2), torch.tensor([[0.0]]))
     # no hint: p' = p_hat -> (0.25^2 + 0.25^2) / 2
     assert float(no_hm.total) == pytest.approx(0.0625 + lam_used * l_conf)
+    weighted = part_hoe_loss(hm, logits, c, thm, tw, y, LambdaBudget(value=0.2), torch.tensor([[1.0]]),
+                             heatmap_weight=1000.0)
+    assert weighted.l_2d == pytest.approx(l_2d)  # logged unweighted
+    assert float(weighted.total) == pytest.approx(l_hoe + 1000.0 * l_2d + lam_used * l_conf)
 
 
 def test_hint_mask_is_about_half():

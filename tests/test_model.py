@@ -167,3 +167,29 @@ def test_freezing_a_shallow_model_needs_a_valid_stage_count():
     with pytest.raises(ValueError, match="frozen_stages must be in \\[0, 3\\]"):
         freeze_like_reference(part_hoe("tiny"))
     freeze_like_reference(part_hoe("tiny"), frozen_stages=1)
+
+
+def test_sincos_position_codes_by_hand():
+    from export.model import sincos_position_embedding
+    pe = sincos_position_embedding(8, (2, 3))
+    assert pe.shape == (6, 8)
+    # token 4 is row 1, column 1; omega = 10000^(-k/2) for k = 0, 1 -> (1, 0.01)
+    w = [1.0, 0.01]
+    expect = [math.sin(w[0]), math.sin(w[1]), math.cos(w[0]), math.cos(w[1])] * 2
+    torch.testing.assert_close(pe[4], torch.tensor(expect), rtol=0, atol=1e-6)
+    # token 2 is row 0, column 2: the x half sees 2, the y half sees 0
+    expect = [math.sin(2.0), math.sin(0.02), math.cos(2.0), math.cos(0.02), 0.0, 0.0, 1.0, 1.0]
+    torch.testing.assert_close(pe[2], torch.tensor(expect), rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="divisible by 4"):
+        sincos_position_embedding(6, (2, 3))
+
+
+def test_scratch_init():
+    from export.model import init_for_scratch_training, part_hoe
+    torch.manual_seed(0)
+    m = init_for_scratch_training(part_hoe("tiny"))
+    assert torch.count_nonzero(m.pos_embed[0, 0]) == 0  # slot 0 is added to every token: kept at zero
+    assert m.pos_embed[0, 1:].abs().max() <= 1.0 and m.pos_embed[0, 1:].std() > 0.5
+    w = m.blocks[0].mlp.fc1.weight.detach()
+    assert abs(float(w.std()) - 0.02) < 0.001 and abs(float(w.mean())) < 0.001  # PyTorch's default is ~0.051
+    assert torch.count_nonzero(m.blocks[0].attn.qkv.bias) == 0

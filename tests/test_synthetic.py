@@ -116,3 +116,31 @@ def test_video(tmp_path):
         if g["box"] is not None:
             assert b["boxes"][0][:4] == pytest.approx(g["box"], abs=0.06)
             assert math.isfinite(g["deg"])
+
+
+@pytest.mark.parametrize("deg, forward_x", [(90.0, -1.0), (270.0, 1.0)])
+def test_cap_brim_points_forward_and_backpack_sits_behind(deg, forward_x):
+    from export.synthetic import Pose, pose_skeleton
+    sk = pose_skeleton(Pose())
+    pl = Placement(position=np.array([0.0, 1.0, 5.0]), facing=facing_vector(deg))
+    head_x = pl.to_camera(sk.head_center)[0]
+    torso_x = pl.to_camera(sk.torso).mean(axis=0)[0]
+    brim_x = pl.to_camera(sk.brim).mean(axis=0)[0]
+    pack_x = pl.to_camera(sk.backpack).mean(axis=0)[0]
+    # facing image-left (90) the brim is left of the head (camera x smaller) and the backpack right of the torso
+    assert (brim_x - head_x) * forward_x > 0.1
+    assert (pack_x - torso_x) * forward_x < -0.1
+
+
+def test_plain_style_and_unknown_style(tmp_path):
+    rng = np.random.default_rng(4)
+    r = render_sample(rng, view="full", style="plain")
+    # the plain background is a smooth gradient: away from the figure, neighbouring pixels differ little
+    x, y, w, h = (int(v) for v in r.bbox_xywh)
+    bg = r.image[:, : max(x - 5, 0)].astype(np.float32) if x > 40 else r.image[:, x + w + 5:].astype(np.float32)
+    assert np.abs(np.diff(bg, axis=1)).mean() < 12  # photometric noise only (sigma <= 8)
+    with pytest.raises(Exception, match="unknown synthetic style"):
+        render_sample(rng, style="fancy")
+    generate_dataset(tmp_path / "p", 3, seed=1, style="plain")
+    info = json.loads((tmp_path / "p" / "wholebody.json").read_text())["info"]["description"]
+    assert "style plain" in info

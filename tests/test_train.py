@@ -121,3 +121,27 @@ def test_cross_entropy_option_starts_lambda_at_its_own_scale(data_dir, tmp_path)
     assert result.epochs[0].lam in (pytest.approx(0.1 / 1.01), pytest.approx(0.1 / 0.99))
     saved = torch.load(tmp_path / "checkpoint.pth", weights_only=True)["train_config"]
     assert saved["hoe_loss"] == "ce"
+
+
+def test_lr_factor_warmup_and_cosine_by_hand():
+    from export.train import lr_factor
+    # linear warm-up: step k (0-based) of 4 gets (k + 1) / 4
+    assert [lr_factor(k, 100, "constant", 4) for k in range(6)] == [0.25, 0.5, 0.75, 1.0, 1.0, 1.0]
+    # cosine over the 90 steps after a 10-step warm-up: 1 at its start, 0.5 half-way, 0 at the end
+    assert lr_factor(10, 100, "cosine", 10) == pytest.approx(1.0)
+    assert lr_factor(55, 100, "cosine", 10) == pytest.approx(0.5)
+    assert lr_factor(100, 100, "cosine", 10) == pytest.approx(0.0, abs=1e-12)
+    # cos(pi/4) -> (1 + 0.7071) / 2 a quarter of the way, no warm-up
+    assert lr_factor(25, 100, "cosine", 0) == pytest.approx((1 + 2 ** -0.5) / 2)
+    with pytest.raises(HoeError, match="lr-schedule"):
+        lr_factor(0, 10, "step", 0)
+
+
+def test_the_schedule_sets_the_optimiser_lr(data_dir, tmp_path):
+    # 8 images in batches of 4 -> 2 steps per epoch; 2 epochs = 4 scheduled steps
+    cfg = _cfg(data_dir, tmp_path, epochs=2, lr=1e-3, lr_schedule="cosine", warmup_steps=2, amp="off")
+    train(cfg)
+    state = torch.load(tmp_path / "checkpoint.pth", weights_only=True)
+    # the last step is step 3 (0-based): past the 2-step warm-up, cosine at t = (3 - 2) / (4 - 2) -> 0.5
+    assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(5e-4)
+    assert state["train_config"]["lr_schedule"] == "cosine"
