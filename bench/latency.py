@@ -1018,18 +1018,23 @@ def run(args) -> dict:
                          runner="bench worker", load=meter.summary())
                 res["pipeline"].append(r)
         if not args.no_pipeline and (keep is None or "hoe-infer" in keep):
-            # the real CLI, for its own peak RSS (boxes from the file: its detect stage costs ~0)
-            cmd = [sys.executable, "-m", "runtime.cli", "--video", str(video), "--model", str(files["int8_dyn"]),
-                   "--boxes", str(slot_boxes[3]), "--output-json", str(cache / "cli.jsonl"),
-                   "--max-frames", str(n_frames)]
-            log("hoe-infer (3 persons, --boxes)")
-            out_path = cache / "cli.result.json"
-            with LoadMeter() as meter:
-                r = _run_measured([sys.executable, "-m", "bench.latency", "--cli-worker", str(out_path), "--"]
-                                  + cmd[3:], out_path)
-            r.update(tag="hoe-infer-3p", persons=3, variant="ort_int8_dyn", mode="every-frame", detect_every=1,
-                     prefetch=False, detector="--boxes file (no detector)", runner="hoe-infer", load=meter.summary())
-            res["pipeline"].append(r)
+            # the real CLI, for its own peak RSS and FPS (boxes from the file: its detect stage costs ~0)
+            cli_runs = [("hoe-infer-3p", "ort_int8_dyn", "int8_dyn", "cpu")]
+            if "qdq_s8" in files:
+                cli_runs.append(("hoe-infer-ov-3p", "ov_int8_bf16", "qdq_s8", "openvino"))
+            for tag, variant, key, device in cli_runs:
+                cmd = [sys.executable, "-m", "runtime.cli", "--video", str(video), "--model", str(files[key]),
+                       "--device", device, "--boxes", str(slot_boxes[3]),
+                       "--output-json", str(cache / f"cli-{tag}.jsonl"), "--max-frames", str(n_frames)]
+                log(f"hoe-infer (3 persons, --boxes, --device {device})")
+                out_path = cache / f"cli-{tag}.result.json"
+                with LoadMeter() as meter:
+                    r = _run_measured([sys.executable, "-m", "bench.latency", "--cli-worker", str(out_path), "--"]
+                                      + cmd[3:], out_path)
+                r.update(tag=tag, persons=3, variant=variant, mode="every-frame", detect_every=1,
+                         prefetch=False, detector="--boxes file (no detector)", runner="hoe-infer",
+                         load=meter.summary())
+                res["pipeline"].append(r)
         res["machine"]["loadavg_end"] = loadavg()
         res["targets"] = target_checks(res)
         for c in res["targets"]:  # the targets are about the official model size

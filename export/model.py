@@ -71,11 +71,17 @@ class Attention(nn.Module):
         self.proj = nn.Linear(dim, dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # The same arithmetic as timm's reshape(b, n, 3, h, d).permute(2, 0, 3, 1, 4) and qkv[0..2], written
+        # as a channel split so the ONNX graph has Split + per-tensor Transposes instead of a 5D Transpose and
+        # three Gathers: OpenVINO then fuses the attention better (static int8: 9.2 -> 7.9 ms per crop,
+        # bench/latency_report.md). Outputs are bit-identical.
         b, n, c = x.shape
-        qkv = self.qkv(x).reshape(b, n, 3, self.num_heads, c // self.num_heads).permute(2, 0, 3, 1, 4)
-        q, k, v = qkv[0], qkv[1], qkv[2]
-        attn = (q * self.scale) @ k.transpose(-2, -1)
-        attn = attn.softmax(dim=-1)
+        h = self.num_heads
+        q, k, v = self.qkv(x).chunk(3, dim=-1)  # qkv channels are [q | k | v], each head-major
+        q = q.reshape(b, n, h, c // h).transpose(1, 2)  # [b, h, n, d]
+        k_t = k.reshape(b, n, h, c // h).permute(0, 2, 3, 1)  # [b, h, d, n]
+        v = v.reshape(b, n, h, c // h).transpose(1, 2)
+        attn = ((q * self.scale) @ k_t).softmax(dim=-1)
         return self.proj((attn @ v).transpose(1, 2).reshape(b, n, c))
 
 

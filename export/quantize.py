@@ -268,8 +268,25 @@ def main(argv=None) -> int:
     except HoeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB), calibrated on {len(crops)} crops")
+    d = file_drift(args.model, out, crops[:16])
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB), calibrated on {len(crops)} crops; drift vs the "
+          f"fp32 file on {min(len(crops), 16)} of them: max abs prob {d['max_abs_prob']:.2g}, argmax within 1 bin "
+          f"{d['argmax_within_1_bin']:.3f}, continuous angle max {d['continuous_deg_max']:.2f} deg")
     return 0
+
+
+def file_drift(fp32_path: str | Path, variant_path: str | Path, crops: np.ndarray) -> dict[str, float]:
+    """``drift`` of a variant file against its fp32 file on the same crops, both run by onnxruntime (CPU)."""
+    import onnxruntime as ort
+
+    outs = []
+    for path in (fp32_path, variant_path):
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        name = sess.get_inputs()[0].name
+        probs, conf = zip(*(sess.run(["orientation", "confidence"], {name: crops[i:i + 1]})
+                            for i in range(len(crops))))
+        outs.append((np.concatenate(probs), np.concatenate(conf)))
+    return drift(outs[0][0], outs[1][0], outs[0][1], outs[1][1])
 
 
 if __name__ == "__main__":

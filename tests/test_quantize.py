@@ -161,3 +161,15 @@ def test_calibration_crops_from_video_and_boxes(small_video, tmp_path):
         empty = tmp_path / "e.jsonl"
         empty.write_text('{"frame": 0, "boxes": []}\n')
         calibration_crops_from_video(small_video, empty, count=4)
+
+
+def test_file_drift_against_the_fp32_file(hoe_model_tiny, calib, tmp_path):
+    from export.quantize import file_drift
+    same = file_drift(hoe_model_tiny, hoe_model_tiny, calib)
+    assert same["max_abs_prob"] == 0.0 and same["argmax_equal"] == 1.0 and same["continuous_deg_max"] == 0.0
+    q = quantize_static_int8(hoe_model_tiny, tmp_path / "q.onnx", calib)
+    d = file_drift(hoe_model_tiny, q, calib)
+    p32, _, _ = ort_probs(hoe_model_tiny, calib)
+    p8, _, _ = ort_probs(q, calib)
+    assert d["max_abs_prob"] == pytest.approx(float(np.abs(p8 - p32).max()), abs=1e-5)  # batch 1 vs batch 6
+    assert 0.0 < d["max_abs_prob"] < 0.02
