@@ -15,8 +15,16 @@ The recipe is the reference's (spec §5), minus its bugs (spec §7):
 - freezing: ``freeze_like_reference`` (patch embed, pos embed, blocks 1-9, every block's FFN; for a
   shallower model blocks 1..depth-3, so the last two stay trainable) when starting from pretrained weights; ``--freeze none`` trains everything, which a random-init model needs (``auto``,
   the default, picks reference for vitpose/parthoe starts and none for random);
+- ``--init random`` starts from ``export.model.init_for_scratch_training`` (trunc-normal 0.02 linears, 2D
+  sin-cos position codes): without the position codes a small ViT trained for CPU-minutes never learns to
+  tell image-left from image-right facing (held-out MAE ~60 deg instead of ~21 deg on the synthetic proof);
 - ``--hoe-loss ce`` swaps the MSE of the hinted prediction for DeVries & Taylor's hinted cross-entropy,
-  which a randomly initialised model needs to learn orientation within minutes (export/losses.py);
+  which a randomly initialised model needs to learn orientation within minutes (export/losses.py); with it,
+  ``--heatmap-weight 1000`` puts the joint-heatmap MSE (~1e-3 once trained) on the cross-entropy's scale;
+- the synthetic proof (export/demo.py's recipe): 4,000 ``--style plain`` images, 12 epochs of 125 steps,
+  ``--hoe-loss ce --heatmap-weight 1000 --lr 3e-3 --lr-schedule cosine --warmup-steps 100 --flip
+  --crop-policy full``: 383 s on 2 cores, held-out MAE 21.2 deg (clear views 8.8), mean confidence 0.89 on
+  clear views and 0.55 on heavily occluded ones;
 - data: export/data.py with the reference's crop policy by default; flip and scale jitter are off unless
   asked for; labels rounded to the nearest bin by default (``--label-rounding floor`` is the official one);
 - mixed precision on CUDA (bf16 where supported, else fp16 with a grad scaler); on CPU, bf16 autocast when

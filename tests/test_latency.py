@@ -63,10 +63,14 @@ def test_quick_json_pipeline_runs(quick_run):
         assert r["crops"] == r["persons"] * r["frames"] and r["hoe_calls"] == r["frames"]
         assert r["standin_own_detections"] == 0  # the stand-in network itself reports nothing
         assert 0 < r["peak_rss_mb"] < 4000 and r["torch_loaded"] is False
-    (cli,) = [r for r in runs if r["runner"] == "hoe-infer"]
-    assert cli["exit"] == 0 and cli["frames"] == 12 and cli["fps"] > 0
-    assert cli["torch_loaded"] is False and cli["peak_rss_mb"] > 0
-    assert {"decode", "hoe", "write"} <= set(cli["stages_ms"])
+    clis = [r for r in runs if r["runner"] == "hoe-infer"]
+    # onnxruntime always; OpenVINO with the static int8 file when openvino is installed
+    from runtime.backend_openvino import openvino_available
+    assert [r["variant"] for r in clis] == ["ort_int8_dyn"] + (["ov_int8_bf16"] if openvino_available() else [])
+    for cli in clis:
+        assert cli["exit"] == 0 and cli["frames"] == 12 and cli["fps"] > 0
+        assert cli["torch_loaded"] is False and cli["peak_rss_mb"] > 0
+        assert {"decode", "hoe", "write"} <= set(cli["stages_ms"])
 
 
 def test_quick_targets_markdown_and_table(quick_run):
