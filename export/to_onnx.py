@@ -1,6 +1,7 @@
 """Export Part-HOE to a self-describing ONNX file for the torch-free runtime.
 
     python -m export.to_onnx --checkpoint parthoe_s.pth --output parthoe_s.onnx [--keypoints] [--int8] [--fp16]
+                             [--int8-static [--calibration-video V --calibration-boxes B] [--calibration-count N]]
     python -m export.to_onnx --random-init --output untrained.onnx          # tests and benchmarks only
 
 The graph takes ``images`` float32 [N,3,256,192] (dynamic N) and returns ``orientation`` [N,72] (softmax) and
@@ -168,6 +169,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--keypoints", action="store_true", help="also output the 23 joint heatmaps")
     p.add_argument("--int8", action="store_true", help="also write OUTPUT.int8.onnx (dynamic int8 MatMul/Gemm)")
     p.add_argument("--fp16", action="store_true", help="also write OUTPUT.fp16.onnx (for GPU providers)")
+    p.add_argument("--int8-static", action="store_true",
+                   help="also write OUTPUT.qdq.onnx: static int8 (QDQ s8, per channel) calibrated on person crops, "
+                        "the fastest CPU file with --device openvino (bench/README.md)")
+    p.add_argument("--calibration-video", type=Path, help="--int8-static: calibrate on crops of this video ...")
+    p.add_argument("--calibration-boxes", type=Path, help="... at these boxes (JSON lines, as hoe-infer --boxes)")
+    p.add_argument("--calibration-count", type=int, default=64,
+                   help="--int8-static: number of calibration crops (default 64; rendered figures without a video)")
     p.add_argument("--label-rounding", choices=("floor", "round"), default=None,
                    help="how the training labels binned angles (sets bin_offset_deg for the continuous angle); "
                         "default: as recorded by export.train, else floor (the official checkpoint)")
@@ -176,8 +184,28 @@ def parse_args(argv=None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def calibration_crops(args: argparse.Namespace) -> tuple[np.ndarray, str]:
+    """Crops for --int8-static: from --calibration-video at --calibration-boxes, else rendered figures."""
+    from export.quantize import calibration_crops_from_video, calibration_crops_synthetic
+
+    if args.calibration_count <= 0:
+        raise HoeError(f"--calibration-count must be positive, got {args.calibration_count}")
+    if (args.calibration_video is None) != (args.calibration_boxes is None):
+        raise HoeError("--calibration-video and --calibration-boxes go together (crops of a video at its boxes)")
+    if args.calibration_video is not None:
+        for path in (args.calibration_video, args.calibration_boxes):
+            if not path.is_file():
+                raise HoeError(f"calibration file not found: {path}")
+        crops = calibration_crops_from_video(args.calibration_video, args.calibration_boxes, args.calibration_count)
+        return crops, f"{len(crops)} crops of {args.calibration_video}"
+    return calibration_crops_synthetic(args.calibration_count), f"{args.calibration_count} rendered figures"
+
+
 def run(args: argparse.Namespace) -> int:
     check_output_path(args.output)
+    crops = None
+    if args.int8_static:  # read the calibration crops first: a bad calibration input fails before the export
+        crops, crops_text = calibration_crops(args)
     if args.random_init:
         torch.manual_seed(args.seed)
         config = args.config or "vits"
@@ -207,6 +235,15 @@ def run(args: argparse.Namespace) -> int:
         d = report_drift(model, args.output, q, args.keypoints)
         print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
               + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
+    if args.int8_static:
+        from export.quantize import drift, quantize_static_int8
+        q = quantize_static_int8(args.output, variant_path(args.output, "qdq"), crops)
+        sample = crops[:16]
+        ref = torch_outputs(model, sample, args.keypoints)
+        var = ort_outputs(q, sample, names)
+        d = drift(ref[0], var[0], ref[1], var[1])
+        print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB, calibrated on {crops_text}); drift vs fp32 PyTorch "
+              f"on {len(sample)} of those crops: " + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
     if args.fp16:
         from export.quantize import convert_fp16
         h = convert_fp16(args.output, variant_path(args.output, "fp16"))

@@ -100,3 +100,30 @@ def test_bin_offset_follows_the_label_rule(tmp_path, tiny_ckpt):
         assert to_onnx.main(["--checkpoint", str(path), "--config", "tiny", "--output", str(out)]) == 0
         offsets[name] = {p.key: p.value for p in onnx.load(str(out)).metadata_props}["bin_offset_deg"]
     assert offsets == {"official": "2.5", "ours": "0.0"}
+
+
+def test_int8_static_variant_calibrated_on_rendered_figures(tmp_path, capsys):
+    import onnx
+    out = tmp_path / "m.onnx"
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--int8-static", "--calibration-count", "4",
+                         "--output", str(out)]) == 0
+    q = tmp_path / "m.qdq.onnx"
+    props = {p.key: p.value for p in onnx.load(str(q)).metadata_props}
+    assert props["precision"] == "int8" and props["quantization"].startswith("static qdq s8")
+    assert "4 crops" in props["quantization"]
+    text = capsys.readouterr().out
+    assert "calibrated on 4 rendered figures" in text and "max_abs_prob" in text
+
+
+def test_int8_static_bad_calibration_inputs(tmp_path, capsys):
+    out = tmp_path / "m.onnx"
+    args = ["--random-init", "--config", "tiny", "--int8-static", "--output", str(out)]
+    assert to_onnx.main(args + ["--calibration-video", str(tmp_path / "v.mp4")]) == 2
+    assert "go together" in capsys.readouterr().err
+    assert to_onnx.main(args + ["--calibration-video", str(tmp_path / "v.mp4"),
+                                "--calibration-boxes", str(tmp_path / "b.jsonl")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: calibration file not found") and err.count("\n") == 1
+    assert to_onnx.main(args + ["--calibration-count", "0"]) == 2
+    assert "must be positive" in capsys.readouterr().err
+    assert not out.exists()  # nothing exported when the calibration input is bad
