@@ -25,11 +25,16 @@ occluder); face joints on the far side of the head and joints outside the frame 
 annotators do). The box is the tight box of the visible figure pixels (as COCO). ``occlusion`` is the
 fraction of the figure's silhouette that is hidden (outside the frame or behind an occluder).
 
+Styles: ``varied`` (the default) draws random outfits on cluttered backgrounds (walls with furniture, shapes,
+coloured noise); ``plain`` keeps one outfit (jittered colours) on smooth gradients. ``plain`` is the set on
+which a small ViT from random init learns orientation in CPU-minutes (the training proof, export/demo.py);
+``varied`` is the harder set for longer runs.
+
 Output: the formats export/annotations.py reads (COCO-WholeBody 23 joints, orientation JSON whose values
 are {"orientation", "occlusion", "view"}). ``render_video`` makes the README demo clip: one figure walking,
 turning, spinning in place and passing behind a pillar, with per-frame GT yaw and boxes.
 
-    python -m export.synthetic --out DIR --count N [--seed S]
+    python -m export.synthetic --out DIR --count N [--seed S] [--style varied|plain]
     python -m export.synthetic --out DIR --video [--seed S]
 """
 from __future__ import annotations
