@@ -4,7 +4,7 @@
 
 1. Model: ``models/parthoe_s.pth`` (the official checkpoint) when the user has put it there, exported once and
    cached; otherwise a small Part-HOE ("tiny" config, same architecture and input contract) trained on
-   synthetic images on first use (about 6.5 minutes on 2 idle CPU cores: held-out MAE 21 deg, 9 deg on clear
+   synthetic images on first use (under 6 minutes on 2 idle CPU cores: held-out MAE 16.6 deg, 7.2 deg on clear
    views) and cached under ``.cache/demo/``.
 2. Clip: a figure walking, turning, spinning in place and passing behind a pillar, seen by a low robot camera
    (export/synthetic.py), with per-frame ground truth and boxes. There is no trained person detector here, so
@@ -30,11 +30,12 @@ OFFICIAL = ROOT / "models" / "parthoe_s.pth"
 YOLOX = ROOT / "models" / "yolox_nano.onnx"
 CACHE = ROOT / ".cache" / "demo"
 # The synthetic recipe; bump the version when it changes so a stale cached model is not reused. It is the
-# training issue's proof run: the tiny config from random init (sin-cos position codes), hinted cross-entropy,
-# heatmap loss weighted onto the same scale, lr 3e-3 with warm-up and cosine decay, flips, bf16 autocast on
-# CPUs that have it, on the "plain" synthetic style. About 6-8 minutes on 2 idle cores, first run only.
-RECIPE = dict(version="tiny-synthetic-v3", style="plain", train_count=4000, val_count=300, seed=0, config="tiny",
-              epochs=12, batch_size=32, freeze="none", flip=True, hoe_loss="ce", heatmap_weight=1000.0, lr=3e-3,
+# training issue's proof run, with the paper's own losses (MSE of the hinted prediction, heatmap MSE, -log c
+# with the lambda budget from 1e-5): the tiny config from random init (sin-cos position codes), lr 3e-3 with
+# warm-up and cosine decay, flips, bf16 autocast on CPUs that have it, on the "plain" synthetic style.
+# About 6-7 minutes on 2 idle cores, first run only.
+RECIPE = dict(version="tiny-synthetic-v4", style="plain", train_count=4000, val_count=300, seed=0, config="tiny",
+              epochs=12, batch_size=32, freeze="none", flip=True, hoe_loss="mse", heatmap_weight=1.0, lr=3e-3,
               lr_schedule="cosine", warmup_steps=100, crop_policy="full", val_protocol="full")
 # --quick: the same steps at toy size (a smoke test of the whole job; the model learns little)
 QUICK_RECIPE = dict(RECIPE, version="tiny-synthetic-quick", train_count=64, val_count=16, epochs=1, batch_size=16,

@@ -16,11 +16,13 @@ c = confidence [B,1], H = heatmaps [B,23,64,48]:
            reward low confidence and cannot be what was trained).
 
 Option ``hoe_loss="ce"`` replaces L_hoe by DeVries & Taylor's original hinted loss, the cross-entropy
--sum_k y_k log p'_k (mean over the batch) against the same soft label. It is not the reference, but it
-learns orientation from scratch far faster: through a 72-way softmax the MSE's gradient on the logits is
-about p_k * (p_k - y_k) / 72, thousands of times smaller than the cross-entropy's p_k - y_k, so in a
-randomly initialised backbone the heatmap loss drowns it (the reference starts from a pose-pretrained
-backbone and trains for 80 epochs). A few CPU minutes on the synthetic set need it.
+-sum_k y_k log p'_k (mean over the batch) against the same soft label. It is not the reference. Through a
+72-way softmax the MSE's gradient on the logits is about p_k * (p_k - y_k) / 72, thousands of times smaller
+than the cross-entropy's p_k - y_k. With PyTorch's default init that made the reference loss look hopeless
+from scratch. With the sin-cos position start (export.model.init_for_scratch_training), the reference MSE
+learns the synthetic proof set, and better than the cross-entropy does: 16.5 against 21.6 deg held-out MAE
+after the same 1,500 steps. The cross-entropy stays an option, with ``heatmap_weight`` about 1000 to keep
+L_2d on its scale.
 """
 from __future__ import annotations
 

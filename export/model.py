@@ -247,7 +247,7 @@ def init_for_scratch_training(model: PartHOE) -> PartHOE:
     Why: with PyTorch's default init the position signal (trunc-normal 0.02) is about 30x weaker than the
     patch features, and a small ViT trained for CPU-minutes then learns front from back but not image-left
     from image-right facing, which needs to know where a cue sits. On the synthetic proof set the sin-cos
-    start took held-out MAE from ~60 deg to ~28 deg in the same 1,050 steps (export/train.py docstring).
+    start took held-out MAE after 1,500 steps from ~60 deg to 16.5 deg (export/train.py docstring).
     Loading any checkpoint overwrites all of this.
     """
     for m in model.modules():

@@ -17,14 +17,15 @@ The recipe is the reference's (spec §5), minus its bugs (spec §7):
   the default, picks reference for vitpose/parthoe starts and none for random);
 - ``--init random`` starts from ``export.model.init_for_scratch_training`` (trunc-normal 0.02 linears, 2D
   sin-cos position codes): without the position codes a small ViT trained for CPU-minutes never learns to
-  tell image-left from image-right facing (held-out MAE ~60 deg instead of ~21 deg on the synthetic proof);
-- ``--hoe-loss ce`` swaps the MSE of the hinted prediction for DeVries & Taylor's hinted cross-entropy,
-  which a randomly initialised model needs to learn orientation within minutes (export/losses.py); with it,
-  ``--heatmap-weight 1000`` puts the joint-heatmap MSE (~1e-3 once trained) on the cross-entropy's scale;
-- the synthetic proof (export/demo.py's recipe): 4,000 ``--style plain`` images, 12 epochs of 125 steps,
-  ``--hoe-loss ce --heatmap-weight 1000 --lr 3e-3 --lr-schedule cosine --warmup-steps 100 --flip
-  --crop-policy full``: 383 s on 2 cores, held-out MAE 21.2 deg (clear views 8.8), mean confidence 0.89 on
-  clear views and 0.55 on heavily occluded ones;
+  tell image-left from image-right facing (held-out MAE ~60 deg after 1,500 steps on the synthetic proof set,
+  against 16.5 deg with them);
+- ``--hoe-loss ce`` swaps the MSE of the hinted prediction for DeVries & Taylor's hinted cross-entropy
+  (export/losses.py), with ``--heatmap-weight 1000`` to keep the joint-heatmap MSE on its scale; on the proof
+  set it is worse than the reference loss (21.6 against 16.5 deg), so it is only an option;
+- the synthetic proof (export/demo.py's recipe, the paper's losses): 4,000 ``--style plain`` images, 12 epochs
+  of 125 steps, ``--lr 3e-3 --lr-schedule cosine --warmup-steps 100 --flip --crop-policy full``: 339 s on 2
+  cores, held-out MAE 16.6 deg (clear views 7.2, heavily occluded 29.5), mean confidence 0.87 on clear views
+  and 0.55 on heavily occluded ones;
 - data: export/data.py with the reference's crop policy by default; flip and scale jitter are off unless
   asked for; labels rounded to the nearest bin by default (``--label-rounding floor`` is the official one);
 - mixed precision on CUDA (bf16 where supported, else fp16 with a grad scaler); on CPU, bf16 autocast when
@@ -517,8 +518,7 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--label-rounding", default="round", choices=("round", "floor"),
                    help="floor = the official int(deg)//5 (a -2.5 degree bias)")
     p.add_argument("--hoe-loss", default="mse", choices=("mse", "ce"),
-                   help="orientation loss on the hinted prediction: mse (the reference) or ce (DeVries & Taylor; "
-                        "learns far faster from random init)")
+                   help="orientation loss on the hinted prediction: mse (the reference) or ce (DeVries & Taylor)")
     p.add_argument("--lambda-start", type=float, default=None,
                    help="first lambda of the budget rule (default 1e-5 for mse, 0.1 for ce)")
     p.add_argument("--heatmap-weight", type=float, default=1.0,
