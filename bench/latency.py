@@ -701,16 +701,16 @@ def pipeline_worker(spec: dict) -> dict:
     else:
         detector = boxes
     if spec["hoe_backend"] == "openvino":
-        # Bench-only shim until Pipeline can take an estimator or a backend (bench/latency_report.md).
+        # The bench chooses the precision and the static-shape budget per run, so it builds the estimator.
         from runtime.backend_openvino import OpenVinoHoeEstimator
 
         def estimator_factory(path, device="cpu", shared_pool=False, warn_untrained=True):
             est = OpenVinoHoeEstimator(path, precision=spec.get("hoe_precision"), warn_untrained=warn_untrained,
                                        compile_batches=())
-            if spec["static_batches"]:  # compiled ahead for every batch size the run will see
-                est.session.compile_batches(range(1, min(spec["persons"], spec.get("max_crops") or 99) + 1))
-            else:
-                est.session.max_static_batches = 0
+            if spec["static_batches"] is not None:  # None: the backend's default budget
+                est.session.max_static_batches = int(spec["static_batches"])
+            # compiled ahead for every batch size the run will see
+            est.session.compile_batches(range(1, min(spec["persons"], spec.get("max_crops") or 99) + 1))
             return est
         rp.HoeEstimator = estimator_factory
     config = rp.PipelineConfig(max_crops=spec.get("max_crops"), fps=10.0, detect_every=spec["detect_every"])
@@ -894,12 +894,13 @@ def pipeline_specs(args, variants: list[Variant], files, det_model, video, slot_
     Full run: the onnxruntime-only pipeline (dynamic int8 HOE + onnxruntime detector) and the OpenVINO
     pipeline (static int8 HOE with bf16 elsewhere + OpenVINO bf16 detector), 1 and 3 persons; then, for
     3 persons, what each choice is worth: OpenVINO HOE next to an onnxruntime detector (two thread pools),
-    dynamic instead of per-batch static shapes (memory), the reader thread, detection every 2nd frame, and
-    the round-robin fallback (1 crop per frame). --quick: the best pipeline at 1 and 3 persons.
+    all-static shapes (speed) and dynamic-only shapes (memory) against the backend's default (batch 1 static,
+    one dynamic compilation for the rest), the reader thread, detection every 2nd frame, and the round-robin
+    fallback (1 crop per frame). --quick: the best pipeline at 1 and 3 persons.
     """
     names = {v.name for v in variants}
     common = dict(detector="standin", detector_model=str(det_model), video=str(video), frames=frames,
-                  frame_hw=list(frame_hw), mode="every-frame", detect_every=1, prefetch=False, static_batches=True)
+                  frame_hw=list(frame_hw), mode="every-frame", detect_every=1, prefetch=False, static_batches=None)
     ort_run = dict(common, variant="ort_int8_dyn", hoe_backend="onnxruntime", hoe_precision=None,
                    model=str(files["int8_dyn"]), detector_backend="onnxruntime", detector_precision=None)
     runs = []
@@ -913,7 +914,8 @@ def pipeline_specs(args, variants: list[Variant], files, det_model, video, slot_
         else:
             runs = [("ort-1p", ort_run, 1), ("ort-3p", ort_run, 3), ("best-1p", best, 1), ("best-3p", best, 3),
                     ("ortdet-3p", dict(best, detector_backend="onnxruntime", detector_precision=None), 3),
-                    ("dynamic-3p", dict(best, static_batches=False), 3),
+                    ("static-3p", dict(best, static_batches=3), 3),
+                    ("dynamic-3p", dict(best, static_batches=0), 3),
                     ("prefetch-3p", dict(best, prefetch=True), 3),
                     ("detect2-3p", dict(best, detect_every=2), 3),
                     ("rr-3p", dict(best, mode="round-robin", max_crops=1), 3)]

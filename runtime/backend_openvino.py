@@ -16,9 +16,14 @@ otherwise. Here the default is the file's own precision: ``precision=None`` asks
 the non-quantized parts ("f32"); pass ``precision="bf16"`` to allow bf16 (faster, measured drift in
 bench/latency_report.md). Quantized (QDQ) layers run in int8 either way.
 
-Shapes: a model compiled for one fixed batch size runs faster than a dynamic one, so each batch size the
-session sees is compiled once on first use (about 0.3-1 s) and kept (at most ``max_static_batches`` sizes;
-after that a dynamic-batch compilation serves every other size).
+Shapes and memory: a model compiled for one fixed batch size runs faster than a dynamic one (6-11 % for the
+HOE model), but every compilation holds its own repacked weights: about 75 MB each for the static int8 ViT-S
+file, on top of ~76 MB for the read model. With one static compilation per person count, hoe-infer on
+vtest.avi (5 walkers a frame) peaked at 668 MB. So by default only batch 1 (one person, the latency-critical
+case) gets a static compilation, and one dynamic-batch compilation (~110 MB) serves every other size: memory
+stays bounded whatever the number of persons. ``max_static_batches=k`` compiles the first k sizes seen
+statically (0: dynamic only). ``compile_batches`` compiles ahead what a stream will need, so no frame pays the
+0.3-1 s compile.
 """
 from __future__ import annotations
 
@@ -33,6 +38,7 @@ from runtime.estimator import HoeEstimator
 
 
 PROVIDER = "OpenVINO-CPU"
+DEFAULT_STATIC_BATCHES = 1  # static compilations kept besides the dynamic one (see "Shapes and memory")
 PRECISIONS = (None, "f32", "bf16")
 _OV_TYPES = {"f32": "tensor(float)", "f16": "tensor(float16)", "i64": "tensor(int64)", "i32": "tensor(int32)",
              "u8": "tensor(uint8)"}
@@ -90,7 +96,7 @@ class OpenVinoSession:
     """An ONNX file compiled by OpenVINO for the CPU, behind onnxruntime's session interface."""
 
     def __init__(self, path: str | Path, threads: int | None = None, precision: str | None = None,
-                 max_static_batches: int = 4):
+                 max_static_batches: int = DEFAULT_STATIC_BATCHES):
         if precision not in PRECISIONS:
             raise HoeError(f"OpenVINO precision must be one of f32, bf16 (or None), got {precision!r}")
         ov = _import_openvino()
@@ -167,11 +173,14 @@ class OpenVinoSession:
         return req
 
     def compile_batches(self, sizes) -> None:
-        """Compile ahead for these batch sizes (e.g. 1..4 persons) so no frame pays the compile time."""
+        """Compile ahead for these batch sizes (e.g. 1..3 persons) so no frame pays the compile time: a static
+        compilation while the budget allows, else the shared dynamic one."""
         if self._batch_dynamic:
             for n in sizes:
                 if int(n) in self._requests or self._static_count() < self.max_static_batches:
                     self._request(int(n))
+                else:
+                    self._request(None)
 
     def _static_count(self) -> int:
         return sum(1 for k in self._requests if k is not None)

@@ -82,3 +82,16 @@ def test_errors_are_hoe_errors(tmp_path):
         OpenVinoSession(bad)
     with pytest.raises(HoeError, match="precision"):
         OpenVinoSession(bad, precision="int4")
+
+
+def test_memory_bounded_compile_policy(hoe_model_tiny):
+    s = OpenVinoSession(hoe_model_tiny)  # default: batch 1 static, one dynamic compilation for the rest
+    for n in (1, 3, 2, 5, 1):
+        assert s.run(["orientation"], {"images": smooth_batch(n, seed=n)})[0].shape == (n, 72)
+    assert set(s._requests) == {1, None}
+    s2 = OpenVinoSession(hoe_model_tiny, max_static_batches=2)
+    s2.compile_batches(range(1, 4))  # 1 and 2 static, 3 on the dynamic compilation, all ahead of use
+    assert set(s2._requests) == {1, 2, None}
+    s0 = OpenVinoSession(hoe_model_tiny, max_static_batches=0)
+    s0.compile_batches([1])
+    assert set(s0._requests) == {None}
