@@ -277,16 +277,11 @@ def main(argv=None) -> int:
 
 def file_drift(fp32_path: str | Path, variant_path: str | Path, crops: np.ndarray) -> dict[str, float]:
     """``drift`` of a variant file against its fp32 file on the same crops, both run by onnxruntime (CPU)."""
-    import onnxruntime as ort
+    from runtime.session import make_session
 
-    outs = []
-    for path in (fp32_path, variant_path):
-        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-        name = sess.get_inputs()[0].name
-        probs, conf = zip(*(sess.run(["orientation", "confidence"], {name: crops[i:i + 1]})
-                            for i in range(len(crops))))
-        outs.append((np.concatenate(probs), np.concatenate(conf)))
-    return drift(outs[0][0], outs[1][0], outs[0][1], outs[1][1])
+    ref, var = (make_session(path).run(["orientation", "confidence"], {"images": crops})
+                for path in (fp32_path, variant_path))
+    return drift(ref[0], var[0], ref[1], var[1])
 
 
 if __name__ == "__main__":

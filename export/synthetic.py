@@ -9,7 +9,8 @@ limbs, a box torso with a chest mark on the front only, a hair-coloured head sph
 eyes and mouth on the front, shoes pointing forward, and usually (p 0.75 each) a cap whose brim points
 forward and a backpack: parts that stick out of the silhouette toward the front or the back, so a figure
 facing image-left (90) and one facing image-right (270) differ in their outline, not only in small face
-details. Without them a small ViT trained for minutes tells 0 from 180 but not 90 from 270. It is bilaterally symmetric, so a horizontal flip with
+details. Without them a small ViT trained for minutes tells 0 from 180 but not 90 from 270. The figure is
+bilaterally symmetric (cap and backpack included), so a horizontal flip with
 theta -> 360 - theta is an exact augmentation. Rendering is OpenCV's 2D primitives on perspective-projected
 3D parts, far to near (painter's algorithm), with per-part Lambert shading from a random light.
 

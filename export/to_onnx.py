@@ -148,10 +148,13 @@ def variant_path(out: Path, tag: str) -> Path:
     return out.with_name(f"{out.stem}.{tag}{out.suffix or '.onnx'}")
 
 
-def report_drift(model: PartHOE, fp32: Path, variant: Path, keypoints: bool) -> dict[str, float]:
+def report_drift(model: PartHOE, variant: Path, keypoints: bool,
+                 x: np.ndarray | None = None) -> dict[str, float]:
+    """Drift of an exported variant against PyTorch on ``x`` (default: 16 random inputs)."""
     from export.quantize import drift
 
-    x = np.random.default_rng(1).standard_normal((16, 3, *INPUT_HW)).astype(np.float32)
+    if x is None:
+        x = np.random.default_rng(1).standard_normal((16, 3, *INPUT_HW)).astype(np.float32)
     names = output_names(keypoints)
     ref = torch_outputs(model, x, keypoints)
     var = ort_outputs(variant, x, names)
@@ -203,7 +206,7 @@ def calibration_crops(args: argparse.Namespace) -> tuple[np.ndarray, str]:
 
 def run(args: argparse.Namespace) -> int:
     check_output_path(args.output)
-    crops = None
+    crops, crops_text = None, ""
     if args.int8_static:  # read the calibration crops first: a bad calibration input fails before the export
         crops, crops_text = calibration_crops(args)
     if args.random_init:
@@ -232,22 +235,20 @@ def run(args: argparse.Namespace) -> int:
     if args.int8:
         from export.quantize import quantize_int8
         q = quantize_int8(args.output, variant_path(args.output, "int8"))
-        d = report_drift(model, args.output, q, args.keypoints)
+        d = report_drift(model, q, args.keypoints)
         print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
               + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
     if args.int8_static:
-        from export.quantize import drift, quantize_static_int8
+        from export.quantize import quantize_static_int8
         q = quantize_static_int8(args.output, variant_path(args.output, "qdq"), crops)
         sample = crops[:16]
-        ref = torch_outputs(model, sample, args.keypoints)
-        var = ort_outputs(q, sample, names)
-        d = drift(ref[0], var[0], ref[1], var[1])
+        d = report_drift(model, q, args.keypoints, sample)
         print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB, calibrated on {crops_text}); drift vs fp32 PyTorch "
               f"on {len(sample)} of those crops: " + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
     if args.fp16:
         from export.quantize import convert_fp16
         h = convert_fp16(args.output, variant_path(args.output, "fp16"))
-        d = report_drift(model, args.output, h, args.keypoints)
+        d = report_drift(model, h, args.keypoints)
         print(f"wrote {h} ({h.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
               + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
     return 0
