@@ -73,6 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prefetch", action="store_true",
                    help="decode video frames on a reader thread ahead of inference (a camera always uses one "
                         "that keeps only the newest frame)")
+    p.add_argument("--threads", type=int, metavar="N",
+                   help="threads per inference engine (default: one per core); 1 is faster on a CPU that other "
+                        "programs keep busy (bench/README.md)")
+    p.add_argument("--detect-ahead", action="store_true",
+                   help="detect the next frame on a worker thread while this frame's persons are estimated (no "
+                        "added latency; wins on a busy CPU, bench/README.md)")
     p.add_argument("--quiet", action="store_true", help="no progress line and no summary")
     robot = p.add_argument_group("robot frame", "each person's position and heading in the robot's frame "
                                  "(REP-103) and the follow target: docs/robot_frame.md")
@@ -195,7 +201,8 @@ def run(args, json_stream=None) -> int:
         people = ExternalBoxes(args.boxes) if args.boxes else args.detector
         config = PipelineConfig(detect_every=args.detect_every, max_crops=args.max_crops,
                                 min_confidence=args.min_confidence, score_thr=args.score_thr,
-                                low_score_thr=min(0.1, args.score_thr), fps=info.fps)
+                                low_score_thr=min(0.1, args.score_thr), fps=info.fps, threads=args.threads,
+                                detect_ahead=args.detect_ahead)
         pipe = Pipeline(args.model, people, device=args.device, config=config, warn_untrained=False,
                         robot=_robot_stage(args, source))
         if not pipe.trained:

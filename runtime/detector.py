@@ -175,13 +175,13 @@ class YoloxDetector(PersonDetector):
 
 
 def load_detector(path, score_thr: float = 0.3, nms_thr: float = 0.45, device: str = "cpu",
-                  shared_pool: bool = False) -> PersonDetector:
+                  shared_pool: bool = False, threads: int | None = None) -> PersonDetector:
     """The detector for a detector file, opened on ``device``: its kind is recognised from the file (module
     docstring), or the file is refused with a HoeError saying what it is and which kinds are known."""
     path = Path(path)
     if not path.is_file() and not path.is_dir():
         raise HoeError(f"detector model not found: {path} (expected one of: {'; '.join(KNOWN_KINDS)})")
-    session = make_session(path, device, shared_pool=shared_pool)
+    session = make_session(path, device, shared_pool=shared_pool, threads=threads)
     kind = detector_kind(session, path)
     cls = {"ultralytics": UltralyticsDetector, "rtmdet": RtmdetDetector}.get(kind)
     if cls is not None:

@@ -77,6 +77,7 @@ class PipelineConfig:
     kalman_accel_std_deg: float = 200.0  # white angular acceleration (deg/s^2): how fast a person may turn
     kalman_gate_chi2: float | None = None  # e.g. 3.84: damp single-frame front/back flips; None = off
     shared_pool: bool = True  # detector + HOE on onnxruntime's process-wide thread pool (runtime/session.py)
+    threads: int | None = None  # threads per engine (None: one per core); fewer helps on a CPU shared with others
     detect_ahead: bool = False  # run_stream reads and detects frame t+1 in a worker thread during frame t's HOE
 
     def __post_init__(self) -> None:
@@ -91,6 +92,8 @@ class PipelineConfig:
                            f"{self.score_thr}")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise HoeError(f"min_confidence must be in [0, 1], got {self.min_confidence}")
+        if self.threads is not None and self.threads < 1:
+            raise HoeError(f"threads must be >= 1 (or None for one per core), got {self.threads}")
 
 
 def choose_round_robin(track_ids: list[int], last_estimated: dict[int, int], budget: int | None) -> list[int]:
@@ -114,14 +117,14 @@ class Pipeline:
         self.device = device
         if isinstance(hoe_model, (str, Path)):
             hoe_model = HoeEstimator(hoe_model, device=device, shared_pool=c.shared_pool,
-                                     warn_untrained=warn_untrained)
+                                     warn_untrained=warn_untrained, threads=c.threads)
         self.estimator: HoeEstimator = hoe_model
         if detector is None:
             raise HoeError("a person source is needed: a person detector model (--detector) or a boxes file "
                            "(--boxes)")
         if isinstance(detector, (str, Path)):
             detector = load_detector(detector, score_thr=c.low_score_thr, nms_thr=c.nms_thr, device=device,
-                                     shared_pool=c.shared_pool)
+                                     shared_pool=c.shared_pool, threads=c.threads)
         if not isinstance(detector, PersonSource):
             raise HoeError(f"the person source must be a detector file or a PersonSource (called with a Frame, "
                            f"returning Detections; with a warmup method), got {type(detector).__name__}")

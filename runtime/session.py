@@ -153,8 +153,9 @@ def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = Fals
                  sess_options: ort.SessionOptions | None = None, threads: int | None = None,
                  max_static_batches: int | None = None) -> Session:
     """Open a model file on ``device`` (one of DEVICES). Missing files, directories, non-ONNX files and an
-    unusable CUDA provider are HoeErrors. ``threads`` and ``max_static_batches`` are OpenVINO settings
-    (runtime/backend_openvino.py); onnxruntime takes its threads from ``sess_options`` / the shared pool."""
+    unusable CUDA provider are HoeErrors. ``threads``: the engine's thread count (OpenVINO's
+    INFERENCE_NUM_THREADS; for onnxruntime the size of the shared pool when it is first made, or the session's
+    own pool); ``max_static_batches`` is an OpenVINO setting (runtime/backend_openvino.py)."""
     path = Path(path)
     if path.is_dir():
         raise HoeError(f"{path} is a directory; give the path of an .onnx model file")
@@ -166,4 +167,5 @@ def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = Fals
         return OpenVinoSession(path, threads=threads, precision=OPENVINO_DEVICES[device],
                                max_static_batches=DEFAULT_STATIC_BATCHES if max_static_batches is None
                                else max_static_batches)
-    return OrtSession(path, device, shared_pool=shared_pool, sess_options=sess_options)
+    return OrtSession(path, device, shared_pool=shared_pool,
+                      sess_options=sess_options or session_options(shared_pool, intra_threads=threads))

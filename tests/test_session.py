@@ -54,3 +54,26 @@ def test_openvino_device_matches_onnxruntime(tmp_path):
     got = ov.infer(x)
     assert np.abs(got.orientation - ref.orientation).max() < 1e-4
     assert np.abs(got.confidence - ref.confidence).max() < 1e-4
+
+
+def test_threads_reach_onnxruntime(tmp_path):
+    """``threads`` sets the session's own pool before the shared pool exists, and the shared pool's size when
+    it is made (read back from onnxruntime, in a fresh process)."""
+    model = tmp_path / "t.onnx"
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(model)]) == 0
+    code = textwrap.dedent(f"""
+        from runtime.session import make_session, _POOL
+        own = make_session({str(model)!r}, shared_pool=False, threads=1)
+        print(own.ort.get_session_options().intra_op_num_threads)
+        make_session({str(model)!r}, shared_pool=True, threads=2)
+        print(_POOL.threads)
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["1", "2"]
+
+
+def test_threads_must_be_positive():
+    from runtime.pipeline import PipelineConfig
+    with pytest.raises(HoeError, match="threads must be >= 1"):
+        PipelineConfig(threads=0)
