@@ -50,16 +50,17 @@ def copy_metadata(src: onnx.ModelProto, dst_path: str | Path, **updates: str) ->
     onnx.save(model, str(dst_path))
 
 
-def quantize_int8(fp32_path: str | Path, out_path: str | Path) -> Path:
+def quantize_int8(fp32_path: str | Path, out_path: str | Path, keep_heads_fp32: bool = False) -> Path:
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
     src = onnx.load(str(fp32_path), load_external_data=False)
     with tempfile.TemporaryDirectory() as tmp:
         pre = _pre_process(Path(fp32_path), Path(tmp))
+        exclude = head_nodes(onnx.load(str(pre), load_external_data=False)) if keep_heads_fp32 else []
         quantize_dynamic(str(pre), str(out_path), weight_type=QuantType.QInt8,
-                         op_types_to_quantize=["MatMul", "Gemm"], per_channel=False)
+                         op_types_to_quantize=["MatMul", "Gemm"], per_channel=False, nodes_to_exclude=exclude)
     copy_metadata(src, out_path, precision="int8", quantization="dynamic u8 activations, int8 weights per "
-                  "tensor, ops MatMul/Gemm")
+                  "tensor, ops MatMul/Gemm" + (", heads fp32" if keep_heads_fp32 else ""))
     return Path(out_path)
 
 
@@ -106,15 +107,50 @@ class CropReader:
         self.pos = 0
 
 
+CALIBRATION_METHODS = ("minmax", "percentile", "entropy")
+
+
+def head_nodes(model: onnx.ModelProto, op_types=("MatMul", "Gemm", "Conv")) -> list[str]:
+    """The decoder's matrix layers: nodes of ``op_types`` that some graph output does not depend on.
+
+    Every backbone layer feeds every output (orientation, confidence, heatmaps), while a head layer feeds
+    only its own branch: the orientation Gemm (logits -> softmax), the confidence branch (two convolutions
+    and a Gemm -> sigmoid) and, with --keypoints, the heatmap convolution. Found by walking back from each
+    output, so it needs no node names."""
+    producer = {o: i for i, n in enumerate(model.graph.node) for o in n.output}
+    ancestors = []
+    for out in model.graph.output:
+        seen, todo = set(), [producer[out.name]] if out.name in producer else []
+        while todo:
+            i = todo.pop()
+            if i in seen:
+                continue
+            seen.add(i)
+            todo.extend(producer[t] for t in model.graph.node[i].input if t in producer)
+        ancestors.append(seen)
+    if len(ancestors) < 2:
+        return []
+    branch_only = set.union(*ancestors) - set.intersection(*ancestors)
+    return [model.graph.node[i].name for i in sorted(branch_only) if model.graph.node[i].op_type in op_types]
+
+
 def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibration: np.ndarray, *,
                          quant_format: str = "qdq", activation: str = "s8", per_channel: bool = True,
                          exclude_attention: bool = True, exclude_patch_embed: bool = False,
+                         keep_heads_fp32: bool = True, calibrate_method: str = "minmax",
                          op_types: tuple[str, ...] = ("MatMul", "Gemm", "Conv")) -> Path:
-    """Static int8 with activation ranges calibrated (min/max) on ``calibration`` crops [N,3,H,W].
+    """Static int8 with activation ranges calibrated on ``calibration`` crops [N,3,H,W].
 
     Use crops that look like the deployment's (person crops of real video, or at least rendered figures):
     random noise gives ranges the real activations do not have. ``activation`` "s8" (symmetric int8) suits
     OpenVINO and VNNI/AMX; "u8" (asymmetric uint8) suits onnxruntime's U8S8 kernels.
+
+    ``keep_heads_fp32`` (default) leaves the decoder's layers (``head_nodes``) unquantized. Quantized, the
+    orientation Gemm's output (the softmax's logits) and the confidence Gemm's output (the sigmoid's input)
+    are rounded to 255 levels spread over the calibration range, so the confidence takes a few dozen values
+    and the probabilities tie (measured on trained models: bench/README.md, section Fidelity). The heads are
+    about 2 % of the ViT-S's multiply-adds. ``calibrate_method``: onnxruntime's min-max (default),
+    percentile (99.999 %) or entropy ranges.
     """
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
@@ -122,16 +158,21 @@ def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibratio
         raise ValueError(f"quant_format must be one of {QUANT_FORMATS}, got {quant_format!r}")
     if activation not in ACTIVATION_TYPES:
         raise ValueError(f"activation must be one of {ACTIVATION_TYPES}, got {activation!r}")
+    if calibrate_method not in CALIBRATION_METHODS:
+        raise ValueError(f"calibrate_method must be one of {CALIBRATION_METHODS}, got {calibrate_method!r}")
     calibration = np.asarray(calibration, dtype=np.float32)
     if calibration.ndim != 4 or len(calibration) == 0:
         raise HoeError(f"calibration crops must be a non-empty [N,3,H,W] array, got shape {calibration.shape}")
     fp32_path = Path(fp32_path)
     src = onnx.load(str(fp32_path), load_external_data=False)
+    method = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
+              "entropy": CalibrationMethod.Entropy}[calibrate_method]
     with tempfile.TemporaryDirectory() as tmp:
         pre = _pre_process(fp32_path, Path(tmp))
         graph = onnx.load(str(pre), load_external_data=False)
         exclude = (attention_matmuls(graph) if exclude_attention else []) + \
-            (patch_embed_nodes(graph) if exclude_patch_embed else [])
+            (patch_embed_nodes(graph) if exclude_patch_embed else []) + \
+            (head_nodes(graph, op_types) if keep_heads_fp32 else [])
         symmetric = activation == "s8"
         quantize_static(
             str(pre), str(out_path), CropReader(calibration),
@@ -139,13 +180,16 @@ def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibratio
             per_channel=per_channel, weight_type=QuantType.QInt8,
             activation_type=QuantType.QInt8 if symmetric else QuantType.QUInt8,
             op_types_to_quantize=list(op_types), nodes_to_exclude=exclude,
-            calibrate_method=CalibrationMethod.MinMax,
-            extra_options={"ActivationSymmetric": symmetric})
+            calibrate_method=method,
+            extra_options={"ActivationSymmetric": symmetric,
+                           # min-max ranges merged every 16 crops: the same ranges in bounded memory
+                           "CalibMaxIntermediateOutputs": 16})
     how = (f"static {quant_format} {activation} activations, int8 weights "
            f"{'per channel' if per_channel else 'per tensor'}, ops {'/'.join(op_types)}, "
-           f"min-max calibration on {len(calibration)} crops"
+           f"{calibrate_method} calibration on {len(calibration)} crops"
            + (", attention matmuls fp32" if exclude_attention else "")
-           + (", patch embed fp32" if exclude_patch_embed else ""))
+           + (", patch embed fp32" if exclude_patch_embed else "")
+           + (", heads fp32" if keep_heads_fp32 else ""))
     copy_metadata(src, out_path, precision="int8", quantization=how)
     return Path(out_path)
 
@@ -203,9 +247,13 @@ def drift(ref_probs: np.ndarray, probs: np.ndarray, ref_conf: np.ndarray, conf: 
 
 
 def calibration_crops_from_video(video: str | Path, boxes_path: str | Path, count: int, normalizer=None,
-                                 every: int = 1) -> np.ndarray:
+                                 every: int = 1, first_frame: int = 0, stop_frame: int | None = None) -> np.ndarray:
     """Up to ``count`` model inputs cut from a video at the boxes of a ``--boxes`` JSON-lines file
-    (runtime/boxes.py format), spread over the video (every ``every``-th frame with boxes)."""
+    (runtime/boxes.py format), from frames ``first_frame`` <= i < ``stop_frame`` with i % ``every`` == 0.
+
+    The frames are spread evenly over that span (when the video reports its frame count), so the crops see
+    the whole clip's people and lighting rather than its first seconds: with m boxes per frame on average,
+    ceil(count / m) frames at evenly spaced positions among the frames that have boxes."""
     import cv2
 
     from runtime.boxes import ExternalBoxes
@@ -215,14 +263,23 @@ def calibration_crops_from_video(video: str | Path, boxes_path: str | Path, coun
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise HoeError(f"cannot open the calibration video {video}")
+    n_frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    stop = n_frames if stop_frame is None else (min(stop_frame, n_frames) if n_frames > 0 else stop_frame)
+    chosen = None  # None: every frame with boxes, in order, until ``count`` crops
+    if stop:
+        cand = [i for i in range(first_frame, stop) if i % every == 0 and len(boxes.for_frame(i))]
+        if cand:
+            per_frame = sum(len(boxes.for_frame(i)) for i in cand) / len(cand)
+            k = min(len(cand), int(np.ceil(count / per_frame)))
+            chosen = {cand[j] for j in np.unique(np.linspace(0, len(cand) - 1, k).round().astype(int))}
     out, index = [], 0
     try:
-        while len(out) < count:
+        while len(out) < count and (stop is None or index < stop):
             ok, frame = cap.read()
             if not ok:
                 break
             dets = boxes.for_frame(index)
-            if len(dets) and index % every == 0:
+            if index >= first_frame and len(dets) and index % every == 0 and (chosen is None or index in chosen):
                 out.extend(crop_batch(frame, dets.boxes, normalizer).images)
             index += 1
     finally:
@@ -232,15 +289,15 @@ def calibration_crops_from_video(video: str | Path, boxes_path: str | Path, coun
     return np.stack(out[:count])
 
 
-def calibration_crops_synthetic(count: int, seed: int = 0, normalizer=None) -> np.ndarray:
-    """``count`` crops of rendered figures (export/synthetic/) at their annotated boxes."""
+def calibration_crops_synthetic(count: int, seed: int = 0, normalizer=None, style: str = "varied") -> np.ndarray:
+    """``count`` crops of rendered figures (export/synthetic/, in ``style``) at their annotated boxes."""
     from export.synthetic import render_sample
     from runtime.crop import crop_batch
 
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(count):
-        r = render_sample(rng)
+        r = render_sample(rng, style=style)
         x, y, w, h = (float(v) for v in r.bbox_xywh)
         out.append(crop_batch(r.image, [[x, y, x + w, y + h]], normalizer).images[0])
     return np.stack(out)

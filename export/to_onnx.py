@@ -33,6 +33,8 @@ from runtime.errors import EXIT_CHECK_FAILED, HoeError, guarded_main
 
 EXPORTER = "parthoe-edge export.to_onnx 0.1.0"
 PARITY_TOL = 1e-4
+# --int8-static without a video calibrates on rendered figures of this export.synthetic style
+DEFAULT_CALIBRATION_STYLE = "varied"
 log = logging.getLogger("export.to_onnx")
 
 

@@ -13,6 +13,8 @@ definition and ``runtime/`` may use it too. Angles are degrees in the MEBOW conv
   confidence, or the max of the 72 probabilities) is judged by how well "s >= threshold" picks reliable
   predictions: precision = reliable kept / kept, recall = reliable kept / all reliable.
   ``max_recall_at_full_precision`` is the largest recall any threshold reaches with precision 1.
+  ``confidence_auroc`` is the area under the ROC curve of the same detector: the probability that a random
+  reliable sample scores above a random unreliable one, ties counting one half (Mann-Whitney U / (P * N)).
 """
 from __future__ import annotations
 
@@ -99,6 +101,27 @@ def max_recall_at_full_precision(scores, errors_deg, tol_deg: float = RELIABLE_T
     worst_bad = s[~reliable].max()
     kept = int((reliable & (s > worst_bad)).sum())
     return kept / n_reliable
+
+
+def confidence_auroc(scores, errors_deg, tol_deg: float = RELIABLE_TOL_DEG) -> float | None:
+    """AUROC of ``scores`` for "error <= tol_deg" (see the module docstring); None when every sample is
+    reliable or none is (the area is undefined). Computed from ranks: with midranks r over all samples,
+    U = sum of r over the P reliable samples - P (P + 1) / 2, and AUROC = U / (P * N)."""
+    s, e = _check_scores(scores, errors_deg)
+    reliable = e <= tol_deg + _EPS_DEG
+    n_pos = int(reliable.sum())
+    n_neg = int(s.size - n_pos)
+    if n_pos == 0 or n_neg == 0:
+        return None
+    order = np.argsort(s, kind="stable")
+    s_sorted = s[order]
+    ranks = np.empty(s.size, np.float64)
+    start = np.flatnonzero(np.r_[True, s_sorted[1:] != s_sorted[:-1]])  # first index of each tie group
+    end = np.r_[start[1:], s.size]
+    for a, b in zip(start, end):
+        ranks[order[a:b]] = (a + 1 + b) / 2.0  # the midrank of 1-based ranks a+1 .. b
+    u = ranks[reliable].sum() - n_pos * (n_pos + 1) / 2.0
+    return float(u / (n_pos * n_neg))
 
 
 @dataclass

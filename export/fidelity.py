@@ -1,0 +1,170 @@
+"""What a reduced-precision Part-HOE file gives up against its fp32 file, measured on the same crops.
+
+A variant (int8, bf16, fp16) is judged by what a user sees, not by how far its raw numbers moved:
+
+- on labelled crops (ground-truth angles): the MAE and Acc-22.5 of the official angle (5 * argmax against
+  the 5-degree-floored ground truth) and of the continuous angle (against the exact ground truth), for the
+  fp32 file and the variant, and the change (variant - fp32); the confidence's quality as a detector of
+  reliable predictions (error <= 20 deg, runtime/metrics.py): its max recall at 100 % precision and its
+  AUROC, each computed with the variant's own confidence and errors;
+- on any crops (labelled or not, e.g. a real video's): how often the variant's argmax bin equals the fp32
+  file's (within 0 and within 1 bin, circularly), the mean and max |confidence change|, the mean and max
+  change of the continuous angle, and how many distinct confidence values the variant gives (a quantized
+  sigmoid input collapses them).
+
+``Tolerance`` is the acceptance rule a variant must meet to be recommended (README, bench/README.md section
+Fidelity): it costs at most 0.5 deg MAE on each angle, its argmax equals fp32's on at least 99 % of the
+crops, and its confidence's AUROC is at most 0.02 below fp32's. Being better than fp32 is not a cost.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from runtime.metrics import (
+    angular_error_deg,
+    confidence_auroc,
+    max_recall_at_full_precision,
+    official_gt_deg,
+    orientation_metrics,
+)
+
+ANGLES = ("official", "continuous")
+
+
+@dataclass
+class ModelOutputs:
+    """A file's outputs on N crops, decoded with the file's own bin layout."""
+
+    probs: np.ndarray  # [N, bins] float64
+    confidence: np.ndarray  # [N] float64
+    deg: np.ndarray  # [N] official angle, width * argmax
+    deg_continuous: np.ndarray  # [N] circular-mean angle
+    bin_width_deg: float
+
+
+def labelled_crops(root: str | Path, normalizer, protocol: str = "full",
+                   limit: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(model inputs [N,3,256,192] float32, ground-truth angles [N]) of an annotated set (the layouts of
+    export.annotations.find_dataset, e.g. a folder python -m export.synthetic wrote), cropped at the
+    ground-truth box as bench.accuracy does under ``protocol``; samples the protocol skips are left out."""
+    from export.annotations import load_dataset, sample_center_scale
+    from runtime.crop import warp_crops
+    from runtime.errors import HoeError
+    from runtime.video import read_image
+
+    samples = load_dataset(root, split="val")
+    images, gt = [], []
+    for s in samples:
+        cs = sample_center_scale(s, protocol)
+        if cs is None:
+            continue
+        crops, _ = warp_crops(read_image(s.image_path), [cs[0]], [cs[1]])
+        images.append(normalizer(crops)[0])
+        gt.append(float(s.deg))
+        if limit is not None and len(images) >= limit:
+            break
+    if not images:
+        raise HoeError(f"no sample of {root} is eligible for protocol {protocol!r}")
+    return np.stack(images).astype(np.float32), np.asarray(gt, np.float64)
+
+
+def run_outputs(estimator, images: np.ndarray, batch_size: int = 16) -> ModelOutputs:
+    """Run a ``runtime.estimator.HoeEstimator`` over ``images`` in batches and decode its outputs."""
+    probs, conf = [], []
+    for i in range(0, len(images), batch_size):
+        out = estimator.infer(images[i:i + batch_size])
+        probs.append(out.orientation.astype(np.float64))
+        conf.append(out.confidence.astype(np.float64))
+    p = np.concatenate(probs)
+    deg, cont = estimator.decode(p)
+    return ModelOutputs(p, np.concatenate(conf), deg, cont, estimator.meta.bin_width_deg)
+
+
+def _circular_bin_diff(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
+    return np.minimum((a - b) % bins, (b - a) % bins)
+
+
+def agreement(ref: ModelOutputs, var: ModelOutputs) -> dict[str, float]:
+    """The variant against the fp32 file on the same crops (no labels needed; see the module docstring)."""
+    bins = ref.probs.shape[1]
+    diff = _circular_bin_diff(ref.probs.argmax(1), var.probs.argmax(1), bins)
+    dconf = np.abs(var.confidence - ref.confidence)
+    dcont = angular_error_deg(var.deg_continuous, ref.deg_continuous)
+    return {"n": int(len(diff)),
+            "argmax_equal": float((diff == 0).mean()), "argmax_within_1_bin": float((diff <= 1).mean()),
+            "conf_change_mean": float(dconf.mean()), "conf_change_max": float(dconf.max()),
+            "continuous_change_mean_deg": float(dcont.mean()), "continuous_change_max_deg": float(dcont.max()),
+            "conf_distinct": int(len(np.unique(var.confidence))),
+            "conf_distinct_fp32": int(len(np.unique(ref.confidence)))}
+
+
+def errors_deg(out: ModelOutputs, gt_deg: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-crop errors of both angles, as bench.accuracy counts them."""
+    return {"official": angular_error_deg(out.deg, official_gt_deg(gt_deg)),
+            "continuous": angular_error_deg(out.deg_continuous, gt_deg)}
+
+
+def accuracy(out: ModelOutputs, gt_deg: np.ndarray) -> dict[str, dict[str, float | None]]:
+    """MAE, Acc-22.5, and the confidence's max recall at 100 % precision and AUROC, per angle."""
+    res = {}
+    for angle, err in errors_deg(out, gt_deg).items():
+        m = orientation_metrics(err, np.zeros_like(err))
+        res[angle] = {"mae": m["mae"], "acc_22_5": m["acc_22_5"],
+                      "recall_at_p1": max_recall_at_full_precision(out.confidence, err),
+                      "auroc": confidence_auroc(out.confidence, err)}
+    return res
+
+
+def compare(ref: ModelOutputs, var: ModelOutputs, gt_deg: np.ndarray | None = None) -> dict:
+    """``agreement`` and, with ground truth, ``accuracy`` of both files per angle: {"fp32", "variant",
+    "change"} where change = variant - fp32 (None where a value is undefined)."""
+    res: dict = {"agreement": agreement(ref, var)}
+    if gt_deg is not None:
+        a, b = accuracy(ref, gt_deg), accuracy(var, gt_deg)
+        res["accuracy"] = {angle: {"fp32": a[angle], "variant": b[angle],
+                                   "change": {k: None if a[angle][k] is None or b[angle][k] is None
+                                              else b[angle][k] - a[angle][k] for k in a[angle]}}
+                           for angle in ANGLES}
+    return res
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """What a variant may give up and still be recommended (see the module docstring)."""
+
+    mae_deg: float = 0.5  # MAE cost allowed on the official and the continuous angle
+    argmax_equal: float = 0.99  # least fraction of crops whose argmax bin equals fp32's
+    auroc: float = 0.02  # AUROC drop of the confidence ("error <= 20 deg") allowed, on both angles
+
+    def check(self, result: dict) -> tuple[bool, list[str]]:
+        """(within tolerance, the failed conditions in words) for a ``compare`` result with ground truth."""
+        failed = []
+        agree = result["agreement"]["argmax_equal"]
+        if not agree >= self.argmax_equal:
+            failed.append(f"argmax equals fp32's on {100 * agree:.1f} % < {100 * self.argmax_equal:g} %")
+        for angle, acc in result.get("accuracy", {}).items():
+            ch = acc["change"]
+            if not ch["mae"] <= self.mae_deg:
+                failed.append(f"{angle} MAE +{ch['mae']:.2f} deg > {self.mae_deg:g}")
+            if ch["auroc"] is not None and not ch["auroc"] >= -self.auroc:
+                failed.append(f"{angle} confidence AUROC {ch['auroc']:+.3f} < -{self.auroc:g}")
+        return not failed, failed
+
+
+def verdict_line(result: dict, tolerance: Tolerance = Tolerance()) -> str:
+    """One line: within tolerance or not, with the numbers it was judged on."""
+    ok, failed = tolerance.check(result)
+    agree = result["agreement"]
+    parts = [f"argmax = fp32 on {100 * agree['argmax_equal']:.1f} % (within 1 bin "
+             f"{100 * agree['argmax_within_1_bin']:.1f} %)",
+             f"|confidence change| mean {agree['conf_change_mean']:.3f} max {agree['conf_change_max']:.3f}"]
+    for angle, acc in result.get("accuracy", {}).items():
+        f, v = acc["fp32"], acc["variant"]
+        auroc = ("n/a" if f["auroc"] is None or v["auroc"] is None
+                 else f"{f['auroc']:.3f} -> {v['auroc']:.3f}")
+        parts.append(f"{angle} MAE {f['mae']:.2f} -> {v['mae']:.2f} deg, AUROC {auroc}")
+    head = "WITHIN tolerance" if ok else "OUTSIDE tolerance (" + "; ".join(failed) + ")"
+    return f"{head}: " + "; ".join(parts)
