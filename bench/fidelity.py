@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -87,10 +88,15 @@ ABLATIONS = (
 
 
 def export_fp32(checkpoint: Path, work: Path) -> Path:
-    """The checkpoint's fp32 file (export.to_onnx's export and parity check), reused when present."""
+    """The checkpoint's fp32 file (export.to_onnx's export and parity check), reused when present; a .onnx
+    ``checkpoint`` is taken as the fp32 file itself."""
     from export.to_onnx import export_model
 
     path = work / "fp32.onnx"
+    if checkpoint.suffix == ".onnx":  # an already exported fp32 file
+        if not path.is_file():
+            shutil.copyfile(checkpoint, path)
+        return path
     if not path.is_file():
         exported = export_model(path, checkpoint)
         if not exported.parity_ok:
@@ -228,7 +234,8 @@ def markdown(rows: list[dict], title: str) -> str:
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m bench.fidelity", description=__doc__.split("\n\n")[0])
-    p.add_argument("--model", type=Path, required=True, help="trained Part-HOE checkpoint (.pth)")
+    p.add_argument("--model", type=Path, required=True,
+                   help="trained Part-HOE checkpoint (.pth), or its fp32 ONNX file from python -m export.to_onnx")
     p.add_argument("--data", type=Path, required=True,
                    help="labelled set (e.g. a folder python -m export.synthetic wrote; full-body crops)")
     p.add_argument("--limit", type=int, default=None, help="use at most N labelled crops")

@@ -160,7 +160,7 @@ def verdict_line(result: dict, tolerance: Tolerance = Tolerance()) -> str:
     agree = result["agreement"]
     parts = [f"argmax = fp32 on {100 * agree['argmax_equal']:.1f} % (within 1 bin "
              f"{100 * agree['argmax_within_1_bin']:.1f} %)",
-             f"|confidence change| mean {agree['conf_change_mean']:.3f} max {agree['conf_change_max']:.3f}"]
+             f"|confidence change| mean {agree['conf_change_mean']:.4f} max {agree['conf_change_max']:.4f}"]
     for angle, acc in result.get("accuracy", {}).items():
         f, v = acc["fp32"], acc["variant"]
         auroc = ("n/a" if f["auroc"] is None or v["auroc"] is None

@@ -253,7 +253,7 @@ def calibration_crops_from_video(video: str | Path, boxes_path: str | Path, coun
 
     The frames are spread evenly over that span (when the video reports its frame count), so the crops see
     the whole clip's people and lighting rather than its first seconds: with m boxes per frame on average,
-    ceil(count / m) frames at evenly spaced positions among the frames that have boxes."""
+    about 1.2 count / m frames at evenly spaced positions among the frames that have boxes."""
     import cv2
 
     from runtime.boxes import ExternalBoxes
@@ -270,7 +270,7 @@ def calibration_crops_from_video(video: str | Path, boxes_path: str | Path, coun
         cand = [i for i in range(first_frame, stop) if i % every == 0 and len(boxes.for_frame(i))]
         if cand:
             per_frame = sum(len(boxes.for_frame(i)) for i in cand) / len(cand)
-            k = min(len(cand), int(np.ceil(count / per_frame)))
+            k = min(len(cand), int(np.ceil(1.2 * count / per_frame)) + 1)  # a margin: boxes per frame vary
             chosen = {cand[j] for j in np.unique(np.linspace(0, len(cand) - 1, k).round().astype(int))}
     out, index = [], 0
     try:

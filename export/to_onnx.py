@@ -35,6 +35,8 @@ EXPORTER = "parthoe-edge export.to_onnx 0.1.0"
 PARITY_TOL = 1e-4
 # --int8-static without a video calibrates on rendered figures of this export.synthetic style
 DEFAULT_CALIBRATION_STYLE = "varied"
+# --int8 leaves the decoder heads fp32 (export.quantize.head_nodes)
+DYNAMIC_HEADS_FP32 = False
 log = logging.getLogger("export.to_onnx")
 
 
@@ -157,6 +159,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--calibration-boxes", type=Path, help="... at these boxes (JSON lines, as hoe-infer --boxes)")
     p.add_argument("--calibration-count", type=int, default=64,
                    help="--int8-static: number of calibration crops (default 64; rendered figures without a video)")
+    p.add_argument("--check-data", type=Path,
+                   help="labelled set (e.g. python -m export.synthetic's folder, or your own in that layout): judge "
+                        "every int8/fp16 file written against the fp32 file on its crops and print whether it is "
+                        "within tolerance (export/fidelity.py); exit 4 if one is not")
+    p.add_argument("--check-limit", type=int, default=300, help="--check-data: at most N crops (default 300)")
+    p.add_argument("--check-device", choices=("cpu", "openvino"), default="cpu",
+                   help="--check-data: run the variants on onnxruntime (cpu) or OpenVINO (bf16 + int8)")
     p.add_argument("--label-rounding", choices=sorted(LABEL_ROUNDINGS), default=None,
                    help="how the training labels binned angles (sets bin_offset_deg for the continuous angle); "
                         "default: as recorded by export.train, else floor (the official checkpoint)")
@@ -179,7 +188,37 @@ def calibration_crops(args: argparse.Namespace) -> tuple[np.ndarray, str]:
                 raise HoeError(f"calibration file not found: {path}")
         crops = calibration_crops_from_video(args.calibration_video, args.calibration_boxes, args.calibration_count)
         return crops, f"{len(crops)} crops of {args.calibration_video}"
-    return calibration_crops_synthetic(args.calibration_count), f"{args.calibration_count} rendered figures"
+    crops = calibration_crops_synthetic(args.calibration_count, style=DEFAULT_CALIBRATION_STYLE)
+    return crops, f"{args.calibration_count} rendered figures"
+
+
+class FidelityCheck:
+    """--check-data: the fp32 file's outputs on the labelled crops, computed once, and each variant's
+    verdict against them (export.fidelity.compare and Tolerance)."""
+
+    def __init__(self, fp32: Path, data: Path, limit: int, device: str):
+        from export.fidelity import labelled_crops, run_outputs
+        from runtime.estimator import HoeEstimator
+
+        if limit <= 0:
+            raise HoeError(f"--check-limit must be positive, got {limit}")
+        est = HoeEstimator(fp32, warn_untrained=False)
+        self.images, self.gt = labelled_crops(data, est.normalizer, limit=limit)
+        self.ref = run_outputs(est, self.images)
+        self.device = device
+        self.failed: list[Path] = []
+
+    def judge(self, variant: Path, device: str | None = None) -> str:
+        from export.fidelity import Tolerance, compare, run_outputs, verdict_line
+        from runtime.estimator import HoeEstimator
+
+        device = device or self.device
+        res = compare(self.ref, run_outputs(HoeEstimator(variant, device, warn_untrained=False), self.images),
+                      self.gt)
+        if not Tolerance().check(res)[0]:
+            self.failed.append(variant)
+        return (f"fidelity of {variant.name} on {device} against onnxruntime fp32 on {len(self.gt)} labelled "
+                "crops: " + verdict_line(res))
 
 
 @dataclass
@@ -238,6 +277,9 @@ def run(args: argparse.Namespace) -> int:
     crops, crops_text = None, ""
     if args.int8_static:  # read the calibration crops first: a bad calibration input fails before the export
         crops, crops_text = calibration_crops(args)
+    if args.check_data is not None:
+        from export.annotations import find_dataset
+        find_dataset(args.check_data)  # a missing or malformed set fails before the export, too
     exported = export_model(args.output, None if args.random_init else args.checkpoint, config=args.config,
                             keypoints=args.keypoints, label_rounding=args.label_rounding, opset=args.opset,
                             seed=args.seed)
@@ -245,12 +287,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exported.parity_error()}", file=sys.stderr)
         return EXIT_CHECK_FAILED
     model = exported.model
+    check = None
+    if args.check_data is not None and (args.int8 or args.int8_static or args.fp16):
+        check = FidelityCheck(args.output, args.check_data, args.check_limit, args.check_device)
     if args.int8:
         from export.quantize import quantize_int8
-        q = quantize_int8(args.output, variant_path(args.output, "int8"))
+        q = quantize_int8(args.output, variant_path(args.output, "int8"), keep_heads_fp32=DYNAMIC_HEADS_FP32)
         d = report_drift(model, q, args.keypoints)
         print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
               + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
+        if check:
+            print(check.judge(q))
     if args.int8_static:
         from export.quantize import quantize_static_int8
         q = quantize_static_int8(args.output, variant_path(args.output, "qdq"), crops)
@@ -258,12 +305,20 @@ def run(args: argparse.Namespace) -> int:
         d = report_drift(model, q, args.keypoints, sample)
         print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB, calibrated on {crops_text}); drift vs fp32 PyTorch "
               f"on {len(sample)} of those crops: " + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
+        if check:
+            print(check.judge(q))
     if args.fp16:
         from export.quantize import convert_fp16
         h = convert_fp16(args.output, variant_path(args.output, "fp16"))
         d = report_drift(model, h, args.keypoints)
         print(f"wrote {h} ({h.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
               + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
+        if check:
+            print(check.judge(h, device="cpu"))  # a GPU file: judged on onnxruntime, which runs fp16 on any CPU
+    if check and check.failed:
+        print(f"error: {', '.join(p.name for p in check.failed)} outside the fidelity tolerance (see above); "
+              f"use the fp32 file or another variant", file=sys.stderr)
+        return EXIT_CHECK_FAILED
     return 0
 
 

@@ -141,3 +141,31 @@ def test_int8_static_bad_calibration_inputs(tmp_path, capsys):
     assert to_onnx.main(args + ["--calibration-count", "0"]) == 1
     assert "must be positive" in capsys.readouterr().err
     assert not out.exists()  # nothing exported when the calibration input is bad
+
+
+def test_check_data_prints_each_variants_fidelity_verdict(tmp_path, capsys):
+    import re
+
+    from bench.accuracy import build_report, predict_samples
+    from export.annotations import load_dataset
+    from export.synthetic import generate_dataset
+    from runtime.estimator import HoeEstimator
+
+    data = generate_dataset(tmp_path / "val", 3, seed=2, style="plain")
+    out = tmp_path / "m.onnx"
+    rc = to_onnx.main(["--random-init", "--config", "tiny", "--int8", "--output", str(out),
+                       "--check-data", str(data)])
+    text = capsys.readouterr().out
+    line = next(t for t in text.splitlines() if t.startswith("fidelity of m.int8.onnx on cpu"))
+    assert "on 3 labelled crops" in line
+    assert rc == (4 if "OUTSIDE tolerance" in line else 0) and ("WITHIN tolerance" in line) == (rc == 0)
+    # the fp32 MAE it prints is bench.accuracy's on the same set (an independent crop and decode path)
+    preds, _ = predict_samples(HoeEstimator(out, warn_untrained=False), load_dataset(data), protocol="full",
+                               show_progress=False)
+    want = build_report(preds)["metrics"]
+    for angle in ("official", "continuous"):
+        fp32_mae = float(re.search(rf"{angle} MAE ([0-9.]+) ->", line).group(1))
+        assert fp32_mae == pytest.approx(want[angle]["all"]["mae"], abs=0.006)
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--int8", "--output", str(out),
+                         "--check-data", str(tmp_path / "missing")]) == 1
+    assert "does not exist" in capsys.readouterr().err

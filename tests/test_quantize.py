@@ -50,9 +50,13 @@ def test_static_qdq_structure_metadata_and_outputs(hoe_model_tiny, calib, tmp_pa
     assert props["quantization"].startswith("static qdq s8") and "6 crops" in props["quantization"]
     inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
     producers = {o: n for n in m.graph.node for o in n.output}
+    heads = {"/conv_for_conf1/Conv", "/conv_for_conf2/Conv"}  # the confidence branch stays fp32 by default
     convs = [n for n in m.graph.node if n.op_type == "Conv"]
-    assert convs, "the tiny model has convolutions"
-    for conv in convs:  # every conv reads a dequantized int8 weight with one scale per output channel
+    assert {n.name for n in convs} >= heads and len(convs) > len(heads), "the tiny model has convolutions"
+    for conv in convs:  # every backbone conv reads a dequantized int8 weight with one scale per output channel
+        if conv.name in heads:
+            assert conv.input[1] in inits and inits[conv.input[1]].dtype == np.float32
+            continue
         dq = producers[conv.input[1]]
         assert dq.op_type == "DequantizeLinear"
         w, scale = inits[dq.input[0]], inits[dq.input[1]]
