@@ -33,9 +33,11 @@ from pathlib import Path
 
 from runtime.errors import HoeError, guarded_main
 
-# Speed order of the CPU variants, fastest first (bench/README.md, section Latency: OpenVINO static int8 +
-# bf16 9.1 ms a crop, OpenVINO bf16 11.0, onnxruntime dynamic int8 17.5, onnxruntime fp32 38.1).
-FASTEST_FIRST = ("ov_int8_bf16", "ov_bf16", "ort_int8_dyn", "ort_fp32")
+# Speed order of the CPU variants, fastest first, at batch 1 (bench/README.md, section Latency: OpenVINO static
+# int8 + bf16 9.1 ms a crop, OpenVINO bf16 11.0, onnxruntime dynamic int8 17.5, onnxruntime fp32 38.1; the
+# others from bench/latency_report.md's runs, placed by their ratio to those in the same run: OpenVINO int8 +
+# f32 between OpenVINO bf16 and onnxruntime int8, onnxruntime static int8 and OpenVINO f32 above onnxruntime fp32).
+FASTEST_FIRST = ("ov_int8_bf16", "ov_bf16", "ov_int8_f32", "ort_int8_dyn", "ort_qdq", "ov_f32", "ort_fp32")
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,7 @@ VARIANTS = (
     Variant("ov_int8_bf16", "OpenVINO static int8 + bf16 (no video)", "qdq", "openvino"),
     Variant("ov_int8_bf16_video", "OpenVINO static int8 + bf16, calibrated on video crops", "qdq_video",
             "openvino"),
+    Variant("ov_int8_f32", "OpenVINO static int8 + f32 (no video, `--device openvino-f32`)", "qdq", "openvino-f32"),
     Variant("ort_fp16", "fp16 file (`--fp16`, for GPU) on onnxruntime CPU", "fp16", "cpu"),
 )
 
@@ -78,7 +81,8 @@ ABLATIONS = (
     Ablation("cal_plain", "calibrated on plain-style figures", "plain", OLD_DEFAULT),
     Ablation("cal_video", "calibrated on video crops", "video", OLD_DEFAULT),
     Ablation("percentile", "percentile (99.999 %) ranges", "varied", dict(OLD_DEFAULT, calibrate_method="percentile")),
-    Ablation("entropy", "entropy ranges", "varied", dict(OLD_DEFAULT, calibrate_method="entropy")),
+    Ablation("minmax_average", "min-max averaged over the crops", "varied",
+             dict(OLD_DEFAULT, calibrate_method="minmax-average")),
     Ablation("per_tensor", "weights per tensor", "varied", dict(OLD_DEFAULT, per_channel=False)),
     Ablation("patch_embed_fp32", "patch embedding fp32", "varied", dict(OLD_DEFAULT, exclude_patch_embed=True)),
     Ablation("u8", "asymmetric u8 activations", "varied", dict(OLD_DEFAULT, activation="u8")),

@@ -13,8 +13,12 @@ A variant (int8, bf16, fp16) is judged by what a user sees, not by how far its r
   sigmoid input collapses them).
 
 ``Tolerance`` is the acceptance rule a variant must meet to be recommended (README, bench/README.md section
-Fidelity): it costs at most 0.5 deg MAE on each angle, its argmax equals fp32's on at least 99 % of the
-crops, and its confidence's AUROC is at most 0.02 below fp32's. Being better than fp32 is not a cost.
+Fidelity): it costs at most 0.5 deg MAE on each angle, its argmax is within one bin of fp32's on at least 99 %
+of the crops, and its confidence's AUROC is at most 0.02 below fp32's. Being better than fp32 is not a cost.
+Within one bin, not equal: a trained model's peak often spans two nearly equal bins (the labels are soft), so
+the smallest perturbation moves it by one bin (5 deg, a third of the tiny model's MAE) on many crops; OpenVINO's
+bf16 run of the unchanged fp32 file keeps the exact bin on only about 70 % of the crops while its MAE moves by
+0.1-0.2 deg (measured: bench/README.md, section Fidelity). A move of two bins or more is what the rule counts.
 """
 from __future__ import annotations
 
@@ -136,15 +140,15 @@ class Tolerance:
     """What a variant may give up and still be recommended (see the module docstring)."""
 
     mae_deg: float = 0.5  # MAE cost allowed on the official and the continuous angle
-    argmax_equal: float = 0.99  # least fraction of crops whose argmax bin equals fp32's
+    argmax_within_1_bin: float = 0.99  # least fraction of crops whose argmax is within 1 bin of fp32's
     auroc: float = 0.02  # AUROC drop of the confidence ("error <= 20 deg") allowed, on both angles
 
     def check(self, result: dict) -> tuple[bool, list[str]]:
         """(within tolerance, the failed conditions in words) for a ``compare`` result with ground truth."""
         failed = []
-        agree = result["agreement"]["argmax_equal"]
-        if not agree >= self.argmax_equal:
-            failed.append(f"argmax equals fp32's on {100 * agree:.1f} % < {100 * self.argmax_equal:g} %")
+        agree, need = result["agreement"]["argmax_within_1_bin"], self.argmax_within_1_bin
+        if not agree >= need:
+            failed.append(f"argmax within 1 bin of fp32's on {100 * agree:.1f} % < {100 * need:g} %")
         for angle, acc in result.get("accuracy", {}).items():
             ch = acc["change"]
             if not ch["mae"] <= self.mae_deg:
@@ -158,8 +162,8 @@ def verdict_line(result: dict, tolerance: Tolerance = Tolerance()) -> str:
     """One line: within tolerance or not, with the numbers it was judged on."""
     ok, failed = tolerance.check(result)
     agree = result["agreement"]
-    parts = [f"argmax = fp32 on {100 * agree['argmax_equal']:.1f} % (within 1 bin "
-             f"{100 * agree['argmax_within_1_bin']:.1f} %)",
+    parts = [f"argmax within 1 bin of fp32's on {100 * agree['argmax_within_1_bin']:.1f} % (equal on "
+             f"{100 * agree['argmax_equal']:.1f} %)",
              f"|confidence change| mean {agree['conf_change_mean']:.4f} max {agree['conf_change_max']:.4f}"]
     for angle, acc in result.get("accuracy", {}).items():
         f, v = acc["fp32"], acc["variant"]

@@ -50,17 +50,19 @@ def copy_metadata(src: onnx.ModelProto, dst_path: str | Path, **updates: str) ->
     onnx.save(model, str(dst_path))
 
 
-def quantize_int8(fp32_path: str | Path, out_path: str | Path, keep_heads_fp32: bool = False) -> Path:
+def quantize_int8(fp32_path: str | Path, out_path: str | Path) -> Path:
+    """Dynamic int8 of the MatMul/Gemm layers, the heads' Gemms included: a dynamic layer's output stays
+    float (int32 accumulators times the scales), so the logits are not rounded to int8 levels as they are in
+    a static file, and its fidelity needs no exception for the heads (bench/README.md, section Fidelity)."""
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
     src = onnx.load(str(fp32_path), load_external_data=False)
     with tempfile.TemporaryDirectory() as tmp:
         pre = _pre_process(Path(fp32_path), Path(tmp))
-        exclude = head_nodes(onnx.load(str(pre), load_external_data=False)) if keep_heads_fp32 else []
         quantize_dynamic(str(pre), str(out_path), weight_type=QuantType.QInt8,
-                         op_types_to_quantize=["MatMul", "Gemm"], per_channel=False, nodes_to_exclude=exclude)
+                         op_types_to_quantize=["MatMul", "Gemm"], per_channel=False)
     copy_metadata(src, out_path, precision="int8", quantization="dynamic u8 activations, int8 weights per "
-                  "tensor, ops MatMul/Gemm" + (", heads fp32" if keep_heads_fp32 else ""))
+                  "tensor, ops MatMul/Gemm")
     return Path(out_path)
 
 
@@ -107,7 +109,10 @@ class CropReader:
         self.pos = 0
 
 
-CALIBRATION_METHODS = ("minmax", "percentile", "entropy")
+# No "entropy": through quantize_static, onnxruntime 1.32's entropy calibrator gets as many histogram bins as
+# quantized bins (128), so its only candidate threshold is the full range, i.e. the min-max ranges (measured:
+# identical scales in every layer, bench/README.md section Fidelity).
+CALIBRATION_METHODS = ("minmax", "minmax-average", "percentile")
 
 
 def head_nodes(model: onnx.ModelProto, op_types=("MatMul", "Gemm", "Conv")) -> list[str]:
@@ -138,6 +143,7 @@ def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibratio
                          quant_format: str = "qdq", activation: str = "s8", per_channel: bool = True,
                          exclude_attention: bool = True, exclude_patch_embed: bool = False,
                          keep_heads_fp32: bool = True, calibrate_method: str = "minmax",
+                         keep_fp32: tuple[str, ...] = (),
                          op_types: tuple[str, ...] = ("MatMul", "Gemm", "Conv")) -> Path:
     """Static int8 with activation ranges calibrated on ``calibration`` crops [N,3,H,W].
 
@@ -149,8 +155,9 @@ def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibratio
     orientation Gemm's output (the softmax's logits) and the confidence Gemm's output (the sigmoid's input)
     are rounded to 255 levels spread over the calibration range, so the confidence takes a few dozen values
     and the probabilities tie (measured on trained models: bench/README.md, section Fidelity). The heads are
-    about 2 % of the ViT-S's multiply-adds. ``calibrate_method``: onnxruntime's min-max (default),
-    percentile (99.999 %) or entropy ranges.
+    about 2 % of the ViT-S's multiply-adds. ``calibrate_method``: onnxruntime's min-max (default) or
+    percentile (99.999 %) ranges, or "minmax-average" (each range the running mean of the per-crop minima and
+    maxima: narrower, clips more; measured worse). ``keep_fp32``: names of further nodes left unquantized.
     """
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
@@ -165,14 +172,13 @@ def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibratio
         raise HoeError(f"calibration crops must be a non-empty [N,3,H,W] array, got shape {calibration.shape}")
     fp32_path = Path(fp32_path)
     src = onnx.load(str(fp32_path), load_external_data=False)
-    method = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
-              "entropy": CalibrationMethod.Entropy}[calibrate_method]
+    method = CalibrationMethod.Percentile if calibrate_method == "percentile" else CalibrationMethod.MinMax
     with tempfile.TemporaryDirectory() as tmp:
         pre = _pre_process(fp32_path, Path(tmp))
         graph = onnx.load(str(pre), load_external_data=False)
         exclude = (attention_matmuls(graph) if exclude_attention else []) + \
             (patch_embed_nodes(graph) if exclude_patch_embed else []) + \
-            (head_nodes(graph, op_types) if keep_heads_fp32 else [])
+            (head_nodes(graph, op_types) if keep_heads_fp32 else []) + list(keep_fp32)
         symmetric = activation == "s8"
         quantize_static(
             str(pre), str(out_path), CropReader(calibration),
@@ -181,15 +187,17 @@ def quantize_static_int8(fp32_path: str | Path, out_path: str | Path, calibratio
             activation_type=QuantType.QInt8 if symmetric else QuantType.QUInt8,
             op_types_to_quantize=list(op_types), nodes_to_exclude=exclude,
             calibrate_method=method,
+            # not CalibMaxIntermediateOutputs: onnxruntime 1.32 discards the outputs it collected at each
+            # limit instead of merging their ranges (calibrate.py, MinMaxCalibrater.collect_data)
             extra_options={"ActivationSymmetric": symmetric,
-                           # min-max ranges merged every 16 crops: the same ranges in bounded memory
-                           "CalibMaxIntermediateOutputs": 16})
+                           "CalibMovingAverage": calibrate_method == "minmax-average"})
     how = (f"static {quant_format} {activation} activations, int8 weights "
            f"{'per channel' if per_channel else 'per tensor'}, ops {'/'.join(op_types)}, "
            f"{calibrate_method} calibration on {len(calibration)} crops"
            + (", attention matmuls fp32" if exclude_attention else "")
            + (", patch embed fp32" if exclude_patch_embed else "")
-           + (", heads fp32" if keep_heads_fp32 else ""))
+           + (", heads fp32" if keep_heads_fp32 else "")
+           + (f", {len(keep_fp32)} more nodes fp32" if keep_fp32 else ""))
     copy_metadata(src, out_path, precision="int8", quantization=how)
     return Path(out_path)
 

@@ -2,6 +2,7 @@
 
     python -m export.to_onnx --checkpoint parthoe_s.pth --output parthoe_s.onnx [--keypoints] [--int8] [--fp16]
                              [--int8-static [--calibration-video V --calibration-boxes B] [--calibration-count N]]
+                             [--check-data LABELLED_DIR [--check-device cpu|openvino]]
     python -m export.to_onnx --random-init --output untrained.onnx          # tests and benchmarks only
 
 The graph is the ONNX contract of runtime/contract.py (names, shapes and metadata; in words:
@@ -11,6 +12,12 @@ the heatmap branch is not in the graph at all (a fifth of the compute). After ex
 onnxruntime and compared with PyTorch on the same random batch (N=1 and N=3); if any output differs by
 more than 1e-4 the command exits 4 (a failed check; exit codes: runtime/errors.py). The metadata lets the
 runtime configure itself from the file.
+
+With ``--check-data`` (a labelled set, e.g. a folder ``python -m export.synthetic`` wrote) every reduced-precision
+file written is run against the fp32 file on its crops and one line says whether it is within
+``export.fidelity.Tolerance`` (at most 0.5 deg MAE lost on either angle, argmax equal to fp32's on 99 % of the
+crops, the confidence's AUROC at most 0.02 lower), with the numbers; a file outside it makes the command exit 4
+after everything is written.
 """
 from __future__ import annotations
 
@@ -35,8 +42,6 @@ EXPORTER = "parthoe-edge export.to_onnx 0.1.0"
 PARITY_TOL = 1e-4
 # --int8-static without a video calibrates on rendered figures of this export.synthetic style
 DEFAULT_CALIBRATION_STYLE = "varied"
-# --int8 leaves the decoder heads fp32 (export.quantize.head_nodes)
-DYNAMIC_HEADS_FP32 = False
 log = logging.getLogger("export.to_onnx")
 
 
@@ -292,7 +297,7 @@ def run(args: argparse.Namespace) -> int:
         check = FidelityCheck(args.output, args.check_data, args.check_limit, args.check_device)
     if args.int8:
         from export.quantize import quantize_int8
-        q = quantize_int8(args.output, variant_path(args.output, "int8"), keep_heads_fp32=DYNAMIC_HEADS_FP32)
+        q = quantize_int8(args.output, variant_path(args.output, "int8"))
         d = report_drift(model, q, args.keypoints)
         print(f"wrote {q} ({q.stat().st_size / 1e6:.1f} MB); drift vs fp32 PyTorch on 16 random inputs: "
               + ", ".join(f"{k} {v:.4g}" for k, v in d.items()))

@@ -63,7 +63,12 @@ def test_compare_and_tolerance_hand_computed():
     same = compare(ref, ref, gt)
     assert Tolerance().check(same) == (True, []) and verdict_line(same).startswith("WITHIN tolerance")
     # being better than fp32 is no cost: swapped, only the argmax agreement fails
-    assert Tolerance(mae_deg=0.5).check(compare(var, ref, gt))[1] == ["argmax equals fp32's on 50.0 % < 99 %"]
+    assert Tolerance().check(compare(var, ref, gt))[1] == ["argmax within 1 bin of fp32's on 75.0 % < 99 %"]
+    # one-bin moves everywhere are no failure of the argmax rule (only of the MAE rule when they add up)
+    shifted = outputs([1, 11, 21, 31], [0.9, 0.8, 0.7, 0.6])  # 5, 55, 105, 155 deg: official errors 5 each
+    ok, failed = Tolerance().check(compare(ref, shifted, gt))
+    assert not ok and failed == ["official MAE +5.00 deg > 0.5", "continuous MAE +4.50 deg > 0.5"]  # 4.75 - 0.25
+    assert Tolerance(mae_deg=5.0).check(compare(ref, shifted, gt)) == (True, [])
 
 
 def test_head_nodes_are_the_decoder_layers(hoe_model_tiny):
