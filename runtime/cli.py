@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-noise", type=float, default=0.01, metavar="K",
                    help="the depth sensor's 1-sigma is K * depth^2 (1/m; default 0.01: 4 cm at 2 m)")
     p.add_argument("--stream-timeout", type=float, default=10.0, metavar="S",
-                   help="network stream: seconds allowed to open it and for each frame (default 10)")
+                   help="network stream: seconds allowed to open it and for each frame; camera: for each frame "
+                        "(default 10); then the broken-stream exit code")
     p.add_argument("--model", required=True, help="Part-HOE ONNX model (python -m export.to_onnx)")
     people = p.add_mutually_exclusive_group(required=True)
     people.add_argument("--detector", metavar="PATH", help="YOLOX ONNX person detector (official release file)")

@@ -323,15 +323,22 @@ class PrefetchSource:
     ``dropped_frames`` counts the stale frames it threw away (None when not ``latest_only``: nothing is
     dropped). The last frame before the end or a break is never dropped, so after a run
     ``dropped_frames + frames consumed == frames read``.
+
+    ``stall_timeout_s`` bounds the wait for each next item: a source whose read blocks without returning (a
+    USB camera that stops sending, whose driver read never returns) ends the stream with a StreamBrokenError
+    after that long instead of hanging the consumer. None: wait as long as the source takes.
     """
 
     _END = object()
 
-    def __init__(self, source, depth: int = 4, latest_only: bool = False):
+    def __init__(self, source, depth: int = 4, latest_only: bool = False, stall_timeout_s: float | None = None):
+        if stall_timeout_s is not None and not (math.isfinite(stall_timeout_s) and stall_timeout_s > 0):
+            raise HoeError(f"the stall timeout must be a positive number of seconds, got {stall_timeout_s}")
         self.source = source
         self.info = source.info
         self._q: queue.Queue = queue.Queue(maxsize=1 if latest_only else max(1, depth))
         self._latest_only = latest_only
+        self._stall_timeout_s = stall_timeout_s
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.dropped_frames: int | None = 0 if latest_only else None
@@ -363,12 +370,20 @@ class PrefetchSource:
     def __iter__(self) -> Iterator[Frame]:
         self._thread = threading.Thread(target=self._run, name="frame-reader", daemon=True)
         self._thread.start()
+        consumed = 0
         while True:
-            item = self._q.get()
+            try:
+                item = self._q.get(timeout=self._stall_timeout_s)
+            except queue.Empty:
+                done = f"frames 0-{consumed - 1} were processed" if consumed else "no frame was processed"
+                raise StreamBrokenError(f"{self.info.name} delivered no frame for {self._stall_timeout_s:g} s (it "
+                                        f"stalled without closing; --stream-timeout sets the limit); {done}",
+                                        consumed) from None
             if item is self._END:
                 return
             if isinstance(item, BaseException):
                 raise item
+            consumed += 1
             yield item
 
     def close(self) -> None:
@@ -388,7 +403,8 @@ def open_source(video: str | Path | None = None, camera: int | None = None, imag
 
     ``fps`` overrides the timestamp rate of an image folder, a camera or a stream (a video file uses its
     container FPS). ``prefetch``: the reader thread; None = on for a live source (a camera, a live stream:
-    newest frame only), off otherwise. ``timeout_s`` bounds a stream's opening and each of its reads.
+    newest frame only), off otherwise. ``timeout_s`` bounds a stream's opening and each of its reads, and a
+    camera's wait for each frame (its reader thread's read may block for ever when the device stalls).
     Returns an iterable of Frames with ``.info`` (SourceInfo), ``.dropped_frames`` and ``.close()``; use it
     in a ``with`` block or close it. Raises HoeError for every user-fixable problem (see the module docstring).
     """
@@ -408,7 +424,8 @@ def open_source(video: str | Path | None = None, camera: int | None = None, imag
     if prefetch is None:
         prefetch = live
     if prefetch:
-        return _Closing(PrefetchSource(src, prefetch_depth, latest_only=live))
+        stall = timeout_s if camera is not None else None  # a stream's reads are bounded by the source itself
+        return _Closing(PrefetchSource(src, prefetch_depth, latest_only=live, stall_timeout_s=stall))
     return _Closing(src)
 
 

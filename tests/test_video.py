@@ -86,6 +86,45 @@ def test_latest_only_reader_drops_stale_frames_for_a_slow_consumer():
     assert kept == list(range(50))
 
 
+class StallingSource:
+    """A camera whose driver read blocks without returning after three frames (a USB camera that stops
+    sending): the read never ends, the device never closes."""
+
+    def __init__(self):
+        import threading
+
+        self.info = type("Info", (), {"name": "camera 7"})()
+        self.release = threading.Event()  # lets the blocked read end when the test is over
+
+    def __iter__(self):
+        for i in range(3):
+            yield Frame(image=np.zeros((2, 2, 3), np.uint8), index=i, time_s=i * 0.1)
+        self.release.wait()
+
+    def close(self):
+        pass
+
+
+def test_a_stalled_camera_ends_with_the_broken_stream_error_after_the_timeout():
+    import time
+
+    src = StallingSource()
+    reader = PrefetchSource(src, latest_only=False, stall_timeout_s=0.4)
+    got = []
+    t0 = time.monotonic()
+    with pytest.raises(StreamBrokenError, match=r"camera 7 delivered no frame for 0.4 s .*frames 0-2 were processed") \
+            as e:
+        for f in reader:
+            got.append(f.index)
+    waited = time.monotonic() - t0
+    src.release.set()
+    reader.close()
+    assert got == [0, 1, 2] and e.value.frame_index == 3
+    assert 0.4 <= waited < 3.0  # bounded: the timeout, not for ever
+    with pytest.raises(HoeError, match="stall timeout must be a positive"):
+        PrefetchSource(src, stall_timeout_s=0)
+
+
 def test_missing_directory_and_unreadable_paths(tmp_path):
     with pytest.raises(HoeError, match="video not found"):
         open_source(video=tmp_path / "nope.mp4")
