@@ -40,12 +40,7 @@ def acc_key(threshold_deg: float) -> str:
 
 def angular_error_deg(pred_deg, gt_deg) -> np.ndarray:
     """|pred - gt| in degrees, wrapped to [0, 180]: d = |pred - gt| mod 360, then min(d, 360 - d)."""
-    pred = np.asarray(pred_deg, dtype=np.float64).reshape(-1)
-    gt = np.asarray(gt_deg, dtype=np.float64).reshape(-1)
-    if pred.shape != gt.shape:
-        raise ValueError(f"{pred.size} predictions but {gt.size} ground-truth angles")
-    if not (np.isfinite(pred).all() and np.isfinite(gt).all()):
-        raise ValueError("angles must be finite")
+    pred, gt = _finite_pairs(pred_deg, gt_deg, "predictions", "ground-truth angles")
     d = np.abs(pred - gt) % 360.0
     return np.minimum(d, 360.0 - d)
 
@@ -72,14 +67,19 @@ def official_gt_deg(gt_deg) -> np.ndarray:
     return np.floor(gt / BIN_WIDTH_DEG) * BIN_WIDTH_DEG
 
 
+def _finite_pairs(a, b, a_name: str, b_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Two equally long flat float64 arrays of finite values, or a ValueError naming what is wrong."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1)
+    b = np.asarray(b, dtype=np.float64).reshape(-1)
+    if a.shape != b.shape:
+        raise ValueError(f"{a.size} {a_name} but {b.size} {b_name}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError(f"{a_name} and {b_name} must be finite")
+    return a, b
+
+
 def _check_scores(scores, errors_deg) -> tuple[np.ndarray, np.ndarray]:
-    s = np.asarray(scores, dtype=np.float64).reshape(-1)
-    e = np.asarray(errors_deg, dtype=np.float64).reshape(-1)
-    if s.shape != e.shape:
-        raise ValueError(f"{s.size} scores but {e.size} errors")
-    if not (np.isfinite(s).all() and np.isfinite(e).all()):
-        raise ValueError("scores and errors must be finite")
-    return s, e
+    return _finite_pairs(scores, errors_deg, "scores", "errors")
 
 
 def max_recall_at_full_precision(scores, errors_deg, tol_deg: float = RELIABLE_TOL_DEG) -> float:

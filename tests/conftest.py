@@ -54,6 +54,35 @@ def write_video(path, frames, fps: float = SMALL_VIDEO_FPS, fourcc: str = "mp4v"
     return Path(path)
 
 
+def write_small_video_boxes(path, n: int) -> Path:
+    """A ``--boxes`` file with ``small_video``'s rectangle in each of n frames (looping every
+    SMALL_VIDEO_FRAMES), score 0.95."""
+    import json
+
+    Path(path).write_text("".join(json.dumps({"frame": i, "boxes": [[*small_video_box(i % SMALL_VIDEO_FRAMES), 0.95]]})
+                                  + "\n" for i in range(n)))
+    return Path(path)
+
+
+def run_cli_under_file_size_limit(tmp_path, model, output_args, limit: int = 300_000, n: int = 120):
+    """hoe-infer on n noisy frames (JPEG and zstd cannot shrink them) with RLIMIT_FSIZE = ``limit`` bytes, so
+    the kernel refuses writes past that size (EFBIG) as a disk that fills up mid-run would."""
+    import resource
+
+    rng = np.random.default_rng(0)
+    video = write_video(tmp_path / "noisy.mp4", (cv2.add(small_video_frame(i % SMALL_VIDEO_FRAMES),
+                                                         rng.integers(0, 80, (*SMALL_VIDEO_HW, 3), dtype=np.uint8))
+                                                 for i in range(n)))
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", n)
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return subprocess.run([sys.executable, "-m", "runtime.cli", "--video", str(video), "--boxes", str(boxes),
+                           "--model", str(model), *map(str, output_args), "--quiet"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120, preexec_fn=cap)
+
+
 @pytest.fixture
 def make_video():
     """Factory: make_video(path, n_frames=20, fourcc="mp4v", fps=10) -> path of a small_video-like file."""

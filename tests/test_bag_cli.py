@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import cv2
 import pytest
@@ -13,7 +12,7 @@ import pytest
 from runtime.cli import main
 from runtime.errors import EXIT_BROKEN, EXIT_ERROR
 
-from conftest import REPO, small_video_box, small_video_frame
+from conftest import REPO, small_video_frame, write_small_video_boxes
 
 pytest.importorskip("rosbags.rosbag1")  # the optional [ros] extra
 from test_bag_source import T0_NS, Bag, raw_bag, stamps_ns  # noqa: E402
@@ -24,10 +23,6 @@ def run_cli(*args, timeout=120) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
-def write_boxes(path: Path, n: int) -> Path:
-    path.write_text("".join(json.dumps({"frame": i, "boxes": [[*small_video_box(i), 0.95]]}) + "\n"
-                            for i in range(n)))
-    return path
 
 
 @pytest.mark.parametrize("storage,compressed", [("ros1", False), ("mcap", True)])
@@ -44,8 +39,8 @@ def test_hoe_infer_on_a_bag_end_to_end(tmp_path, hoe_model_tiny, storage, compre
     bag.string("/chatter", "not an image")
     path = bag.close()
     out = tmp_path / "out.jsonl"
-    proc = run_cli("--bag", path, "--boxes", write_boxes(tmp_path / "boxes.jsonl", n), "--model", hoe_model_tiny,
-                   "--output-json", out)
+    proc = run_cli("--bag", path, "--boxes", write_small_video_boxes(tmp_path / "boxes.jsonl", n),
+                   "--model", hoe_model_tiny, "--output-json", out)
     assert proc.returncode == 0, proc.stderr
     lines = [json.loads(line) for line in out.read_text().splitlines()]
     assert [d["frame"] for d in lines] == list(range(n))
@@ -61,7 +56,7 @@ def test_hoe_infer_bag_errors_are_one_line(tmp_path, capsys):
     two.image("/a", small_video_frame(0), "bgr8", T0_NS)
     two.image("/b", small_video_frame(0), "bgr8", T0_NS)
     two_path = two.close()
-    boxes = write_boxes(tmp_path / "b.jsonl", 2)
+    boxes = write_small_video_boxes(tmp_path / "b.jsonl", 2)
     cases = [
         (["--bag", tmp_path / "missing.bag"], "bag not found"),
         (["--bag", two_path], "has 2 image topics; choose one with --topic: /a (Image, 1 messages), /b"),
@@ -83,8 +78,8 @@ def test_hoe_infer_on_a_bag_with_a_bad_message_exits_3_and_keeps_the_frames(tmp_
         bag.image("/img", small_video_frame(i) if i != 3 else small_video_frame(i)[:10], "bgr8", t,
                   height=240, width=320, step=960)
     out = tmp_path / "out.jsonl"
-    proc = run_cli("--bag", bag.close(), "--boxes", write_boxes(tmp_path / "b.jsonl", 6), "--model",
-                   hoe_model_tiny, "--output-json", out)
+    proc = run_cli("--bag", bag.close(), "--boxes", write_small_video_boxes(tmp_path / "b.jsonl", 6),
+                   "--model", hoe_model_tiny, "--output-json", out)
     assert proc.returncode == EXIT_BROKEN, proc.stderr
     assert [json.loads(line)["frame"] for line in out.read_text().splitlines()] == [0, 1, 2]
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
@@ -104,7 +99,7 @@ def test_camera_info_topic_drives_the_robot_frame_like_the_same_yaml(tmp_path, h
     yaml_file.write_text("image_width: 320\nimage_height: 240\ncamera_name: cam\n"
                          f"camera_matrix: {{rows: 3, cols: 3, data: {k}}}\ndistortion_model: plumb_bob\n"
                          f"distortion_coefficients: {{rows: 1, cols: 5, data: {d}}}\n")
-    boxes = write_boxes(tmp_path / "b.jsonl", 6)
+    boxes = write_small_video_boxes(tmp_path / "b.jsonl", 6)
     outs = []
     for extra in (["--camera-info-topic", "/cam/camera_info"], ["--camera-info", yaml_file]):
         out = tmp_path / f"out{len(outs)}.jsonl"

@@ -34,7 +34,13 @@ from runtime.cli import main
 from runtime.errors import EXIT_ERROR, EXIT_INTERRUPTED, HoeError
 from runtime.types import Frame
 
-from conftest import REPO, SMALL_VIDEO_FPS, SMALL_VIDEO_FRAMES, small_video_box
+from conftest import (
+    REPO,
+    SMALL_VIDEO_FPS,
+    SMALL_VIDEO_FRAMES,
+    run_cli_under_file_size_limit,
+    write_small_video_boxes,
+)
 from mcap_spec import read_mcap
 from robot_results import STAMP0, image_only, with_robot
 
@@ -171,14 +177,10 @@ def run_cli(*args, timeout=120) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
-def write_boxes(path: Path, n: int) -> Path:
-    path.write_text("".join(json.dumps({"frame": i, "boxes": [[*small_video_box(i % SMALL_VIDEO_FRAMES), 0.95]]})
-                            + "\n" for i in range(n)))
-    return path
 
 
 def test_cli_bag_with_images_matches_the_json_lines(small_video, hoe_model_tiny, tmp_path):
-    boxes = write_boxes(tmp_path / "boxes.jsonl", SMALL_VIDEO_FRAMES)
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", SMALL_VIDEO_FRAMES)
     out_json, out_bag = tmp_path / "o.jsonl", tmp_path / "bag"
     proc = run_cli("--video", small_video, "--boxes", boxes, "--model", hoe_model_tiny, "--output-json", out_json,
                    "--output-bag", out_bag, "--output-bag-images")
@@ -205,7 +207,7 @@ def test_cli_bag_with_images_matches_the_json_lines(small_video, hoe_model_tiny,
 def test_cli_bag_with_camera_geometry(small_video, hoe_model_tiny, tmp_path):
     import yaml
 
-    boxes = write_boxes(tmp_path / "boxes.jsonl", SMALL_VIDEO_FRAMES)
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", SMALL_VIDEO_FRAMES)
     cam = tmp_path / "cam.yaml"
     cam.write_text(yaml.safe_dump({"image_width": 320, "image_height": 240,
                                    "camera_matrix": {"rows": 3, "cols": 3, "data": [250, 0, 160, 0, 250, 120, 0, 0, 1]},
@@ -243,7 +245,7 @@ def test_cli_bag_with_camera_geometry(small_video, hoe_model_tiny, tmp_path):
 
 
 def test_cli_refuses_an_existing_bag_before_any_processing(small_video, tmp_path, capsys):
-    boxes = write_boxes(tmp_path / "boxes.jsonl", 3)
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", 3)
     (tmp_path / "bag").mkdir()
     out_json = tmp_path / "o.jsonl"
     rc = main(["--video", str(small_video), "--boxes", str(boxes), "--model", str(tmp_path / "none.onnx"),
@@ -269,7 +271,7 @@ def test_cli_without_rosbags_says_how_to_install(small_video, tmp_path):
 def test_cli_sigterm_leaves_a_readable_bag(make_video, hoe_model_tiny, tmp_path):
     n = 400
     video = make_video(tmp_path / "long.mp4", n_frames=n)
-    boxes = write_boxes(tmp_path / "boxes.jsonl", n)
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", n)
     out_json, out_bag = tmp_path / "o.jsonl", tmp_path / "bag"
     proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "--video", str(video), "--boxes", str(boxes),
                              "--model", str(hoe_model_tiny), "--output-json", str(out_json), "--output-bag",
@@ -298,25 +300,8 @@ def test_cli_sigterm_leaves_a_readable_bag(make_video, hoe_model_tiny, tmp_path)
 def test_cli_disk_filling_mid_bag_is_one_error_line(hoe_model_tiny, tmp_path):
     """RLIMIT_FSIZE makes the kernel refuse writes past a size (EFBIG), as a disk that fills up mid-run would:
     the bag's first full chunk (1 MiB of noisy JPEG frames, which zstd cannot shrink) cannot be written."""
-    import resource
-
-    from conftest import small_video_frame, write_video
-
-    n = 120
-    rng = np.random.default_rng(0)
-    video = write_video(tmp_path / "noisy.mp4", (cv2.add(small_video_frame(i % SMALL_VIDEO_FRAMES),
-                                                         rng.integers(0, 80, (240, 320, 3), dtype=np.uint8))
-                                                 for i in range(n)))
-    boxes = write_boxes(tmp_path / "boxes.jsonl", n)
-    limit = 300_000
-
-    def cap():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "--video", str(video), "--boxes", str(boxes),
-                           "--model", str(hoe_model_tiny), "--output-bag", str(tmp_path / "bag"),
-                           "--output-bag-images", "--quiet"],
-                          cwd=REPO, capture_output=True, text=True, timeout=120, preexec_fn=cap)
+    proc = run_cli_under_file_size_limit(tmp_path, hoe_model_tiny,
+                                         ["--output-bag", tmp_path / "bag", "--output-bag-images"])
     assert proc.returncode == EXIT_ERROR, proc.stderr
     assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
     (line,) = [x for x in proc.stderr.splitlines() if x.startswith("error: ")]
@@ -358,7 +343,7 @@ def test_cli_bag_in_bag_out_keeps_the_source_stamps_and_frame(kind, hoe_model_ti
                 msg = T[msgtype](header=hdr, height=240, width=320, encoding="bgr8", is_bigendian=0, step=960,
                                  data=img.reshape(-1))
                 writer.write(conn, s, ts.serialize_cdr(msg, msgtype))
-    boxes = write_boxes(tmp_path / "boxes.jsonl", n)
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", n)
     out_json, out_bag = tmp_path / "o.jsonl", tmp_path / "out"
     proc = run_cli("--bag", src, "--boxes", boxes, "--model", hoe_model_tiny, "--output-json", out_json,
                    "--output-bag", out_bag, "--output-bag-images", "--quiet")

@@ -26,7 +26,13 @@ from runtime.errors import EXIT_ERROR, HoeError
 from runtime.foxglove_out import TOPIC_ANNOTATIONS, TOPIC_IMAGE, TOPIC_SCENE, TOPIC_TF, FoxgloveWriter
 from runtime.types import Frame
 
-from conftest import REPO, SMALL_VIDEO_FPS, SMALL_VIDEO_FRAMES, small_video_box
+from conftest import (
+    REPO,
+    SMALL_VIDEO_FPS,
+    SMALL_VIDEO_FRAMES,
+    run_cli_under_file_size_limit,
+    write_small_video_boxes,
+)
 from mcap_spec import protobuf_class, read_mcap
 from robot_results import image_only, with_robot
 
@@ -192,14 +198,10 @@ def test_refusals(tmp_path):
 # ------------------------------------------------------------------------------------------ hoe-infer
 
 
-def write_boxes(path, n):
-    path.write_text("".join(json.dumps({"frame": i, "boxes": [[*small_video_box(i % SMALL_VIDEO_FRAMES), 0.95]]})
-                            + "\n" for i in range(n)))
-    return path
 
 
 def test_cli_foxglove_and_mcap(small_video, hoe_model_tiny, tmp_path):
-    boxes = write_boxes(tmp_path / "boxes.jsonl", SMALL_VIDEO_FRAMES)
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", SMALL_VIDEO_FRAMES)
     out = tmp_path / "run.mcap"
     proc = subprocess.run([sys.executable, "-m", "runtime.cli", "--video", str(small_video), "--boxes", str(boxes),
                            "--model", str(hoe_model_tiny), "--foxglove", "0", "--output-mcap", str(out)],
@@ -232,7 +234,7 @@ def test_without_foxglove_one_line_and_a_plain_run_imports_neither(small_video, 
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == EXIT_ERROR and "Traceback" not in proc.stderr
     assert "pip install .[foxglove]" in proc.stderr
-    boxes = write_boxes(tmp_path / "boxes.jsonl", 3)
+    boxes = write_small_video_boxes(tmp_path / "boxes.jsonl", 3)
     out = str(tmp_path / "o.jsonl")
     code = ("import sys\nfrom runtime.cli import main\n"
             f"rc = main(['--video', {str(small_video)!r}, '--boxes', {str(boxes)!r}, '--model', "
@@ -245,24 +247,7 @@ def test_without_foxglove_one_line_and_a_plain_run_imports_neither(small_video, 
 def test_cli_disk_filling_mid_mcap_is_one_error_line(hoe_model_tiny, tmp_path):
     """RLIMIT_FSIZE (EFBIG, as a disk filling up): foxglove-sdk only logs a failed write, so the writer's file
     object notices it and the run stops at that frame with one error line, no traceback."""
-    import resource
-
-    from conftest import small_video_frame, write_video
-
-    n = 120
-    rng = np.random.default_rng(0)
-    video = write_video(tmp_path / "noisy.mp4", (cv2.add(small_video_frame(i % SMALL_VIDEO_FRAMES),
-                                                         rng.integers(0, 80, (240, 320, 3), dtype=np.uint8))
-                                                 for i in range(n)))
-    boxes = write_boxes(tmp_path / "boxes.jsonl", n)
-    limit = 300_000
-
-    def cap():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "--video", str(video), "--boxes", str(boxes),
-                           "--model", str(hoe_model_tiny), "--output-mcap", str(tmp_path / "o.mcap"), "--quiet"],
-                          cwd=REPO, capture_output=True, text=True, timeout=120, preexec_fn=cap)
+    proc = run_cli_under_file_size_limit(tmp_path, hoe_model_tiny, ["--output-mcap", tmp_path / "o.mcap"])
     assert proc.returncode == EXIT_ERROR, proc.stderr
     assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
     (line,) = [x for x in proc.stderr.splitlines() if x.startswith("error: ")]
