@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 from depth_scene import CX, CY, FX, FY, H, Person, W, damage, person_box, render
-from test_bag_source import T0_NS, Bag, run_cli
+from test_bag_cli import run_cli
+from test_bag_source import T0_NS, Bag
 
 from runtime.cli import main
 from runtime.errors import EXIT_ERROR
