@@ -19,7 +19,8 @@ Every ``--sample-every`` frames it samples: RSS (``/proc/self/statm``), open fil
 - descriptors and threads are the same at every sample after the warm-up;
 - no per-track table ever holds more entries than the tracks alive in the tracker (live plus recently lost);
 - the per-frame p99 of the last thousand frames is at most ``--max-p99-drift`` (1.25) times the first
-  thousand's after the warm-up;
+  thousand's after the warm-up, compared at equal person counts (each count both windows hold 50 frames
+  of): a frame's time grows with its persons, and the crowd differs between the windows;
 - no id is ever reused: an id that the tracker removed never appears again.
 The command exits 4 (a check failed) when a check fails.
 """
@@ -191,6 +192,7 @@ class Sampler:
     def __init__(self, pipe, every: int):
         self.pipe, self.every = pipe, every
         self.times: list[float] = []
+        self.persons: list[int] = []  # persons reported per frame (the HOE batch grows with them)
         self.samples: list[dict] = []
         self.removed: set[int] = set()
         self.reused: list[int] = []
@@ -200,6 +202,7 @@ class Sampler:
     def __call__(self, n: int, result: FrameResult) -> None:
         now = time.perf_counter()
         self.times.append(now - self._t)
+        self.persons.append(len(result.persons))
         self._t = now
         self.removed.update(self.pipe.tracker.removed_ids)
         for p in result.persons:
@@ -231,11 +234,30 @@ def percentile(v, q) -> float:
     return float(np.percentile(np.asarray(v) * 1000.0, q)) if len(v) else float("nan")
 
 
+MIN_FRAMES_PER_COUNT = 50  # a person count enters the drift check when each window has this many frames of it
+# (a fifth of the window in short runs, at least 5)
+
+
+def drift_by_person_count(first_t, first_n, last_t, last_n, min_frames: int = MIN_FRAMES_PER_COUNT) -> dict:
+    """p99 frame time of the last window over the first's, separately for each person count that both windows
+    hold at least ``min_frames`` frames of. The scene's crowd varies, and a frame's time grows with its
+    persons (one HOE crop each), so comparing the windows whole would measure the crowd, not a slowdown."""
+    out = {}
+    f_t, f_n, l_t, l_n = (np.asarray(v) for v in (first_t, first_n, last_t, last_n))
+    for c in sorted(set(f_n.tolist()) & set(l_n.tolist())):
+        a, b = f_t[f_n == c], l_t[l_n == c]
+        if len(a) >= min_frames and len(b) >= min_frames:
+            out[int(c)] = round(percentile(b, 99) / percentile(a, 99), 3)
+    return out
+
+
 def evaluate(sampler: Sampler, warmup: int, max_growth_mb: float, max_p99_drift: float) -> dict:
     after = [s for s in sampler.samples if s["frame"] >= warmup]
-    times = sampler.times[warmup:]
+    times, persons = sampler.times[warmup:], sampler.persons[warmup:]
     k = min(1000, max(len(times) // 4, 1))
     first, last = times[:k], times[-k:]
+    by_count = drift_by_person_count(first, persons[:k], last, persons[-k:],
+                                     min_frames=max(5, min(MIN_FRAMES_PER_COUNT, k // 5)))
     out = {
         "rss_at_warmup_mb": after[0]["rss_mb"] if after else None,
         "rss_end_mb": sampler.samples[-1]["rss_mb"] if sampler.samples else None,
@@ -245,7 +267,9 @@ def evaluate(sampler: Sampler, warmup: int, max_growth_mb: float, max_p99_drift:
         "max_tracks_alive": max((s["tracks_alive"] for s in sampler.samples), default=0),
         "first_p50_ms": round(percentile(first, 50), 2), "first_p99_ms": round(percentile(first, 99), 2),
         "last_p50_ms": round(percentile(last, 50), 2), "last_p99_ms": round(percentile(last, 99), 2),
-        "window_frames": k, "ids_reused": len(sampler.reused),
+        "window_frames": k, "first_mean_persons": round(float(np.mean(persons[:k])), 2) if k else None,
+        "last_mean_persons": round(float(np.mean(persons[-k:])), 2) if k else None,
+        "p99_ratio_by_persons": by_count, "ids_reused": len(sampler.reused),
         "table_over_alive_frames": sampler.max_ratio_violations,
     }
     growth = (out["rss_end_mb"] - out["rss_at_warmup_mb"]) if after else float("nan")
@@ -254,7 +278,9 @@ def evaluate(sampler: Sampler, warmup: int, max_growth_mb: float, max_p99_drift:
         "rss_flat": bool(after) and growth <= max_growth_mb,
         "fds_constant": len(out["fds"]) == 1, "threads_constant": len(out["threads"]) == 1,
         "tables_bounded": sampler.max_ratio_violations == 0,
-        "p99_no_drift": out["last_p99_ms"] <= max_p99_drift * out["first_p99_ms"],
+        # no count common enough to both windows (a short run): the windows whole
+        "p99_no_drift": (max(by_count.values()) if by_count else out["last_p99_ms"] / out["first_p99_ms"])
+        <= max_p99_drift,
         "no_id_reused": not sampler.reused,
     }
     return out

@@ -184,10 +184,15 @@ class HoeEstimator:
                 out[int(k)] = est
         return out
 
-    def warmup(self, batch_sizes=DEFAULT_WARMUP_BATCHES, runs: int = 2) -> None:
+    def warmup(self, batch_sizes=DEFAULT_WARMUP_BATCHES, runs: int = 2, largest: int = 0) -> None:
         """Prepare the session for these batch sizes (OpenVINO compiles them now, not mid-stream), then run a
-        blank batch of one ``runs`` times (the first runs of any engine are slow)."""
+        blank batch of one ``runs`` times (the first runs of any engine are slow), and one blank batch of
+        ``largest`` crops when it is over 1: an engine's working memory grows to the largest batch it has
+        run and then stays there, so that growth happens here rather than when the first crowd appears
+        (measured: +12.7 MB of RSS at the first 7-person frame of a soak on OpenVINO, bench/README.md)."""
         self.session.prepare(list(batch_sizes))
         h, w = self.input_hw
         for _ in range(runs):
             self.infer(np.zeros((1, 3, h, w), np.float32))
+        if largest > 1:
+            self.infer(np.zeros((int(largest), 3, h, w), np.float32))

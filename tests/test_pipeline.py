@@ -270,3 +270,31 @@ def test_wrong_model_kinds_are_hoe_errors(hoe_model_tiny, yolox_stub_model, tmp_
         Pipeline(yolox_stub_model, boxes, config=cfg())
     with pytest.raises(HoeError, match="is a Part-HOE orientation model"):
         Pipeline(hoe_model_tiny, hoe_model_tiny, config=cfg())
+
+
+class RecordingSession:
+    """A real session that records the batch size of every run."""
+
+    def __init__(self, inner):
+        self.inner, self.batches = inner, []
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def run(self, output_names, feeds):
+        self.batches.append(int(next(iter(feeds.values())).shape[0]))
+        return self.inner.run(output_names, feeds)
+
+
+@pytest.mark.parametrize("max_crops,warmup_persons,largest", [(None, 8, 8), (3, 8, 3), (None, 0, None)])
+def test_warmup_runs_the_largest_batch_once(hoe_model_tiny, tmp_path, max_crops, warmup_persons, largest):
+    """Warm-up runs batch 1 ``runs`` times, then one batch of warmup_persons (capped by max_crops), so the
+    engine's working memory peaks before the first frame; 0 skips it."""
+    session = RecordingSession(make_session(hoe_model_tiny))
+    est = HoeEstimator(hoe_model_tiny, session=session, warn_untrained=False)
+    config = PipelineConfig(shared_pool=False, max_crops=max_crops, warmup_persons=warmup_persons)
+    pipe = Pipeline(est, boxes_file(tmp_path, {0: []}), config=config)
+    pipe.warmup((48, 64), runs=2)
+    assert session.batches == [1, 1] + ([largest] if largest else [])
+    with pytest.raises(HoeError, match="warmup_persons must be >= 0"):
+        PipelineConfig(warmup_persons=-1)
