@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.errors import EXIT_CHECK_FAILED, EXIT_OK, HoeError, guarded_main
+from runtime.progress import ProgressLine
 from runtime.types import Detections, Frame, FrameResult
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
@@ -189,8 +190,8 @@ class ScenePersons:
 class Sampler:
     """The per-frame callback of run_stream: frame times, resource samples, id reuse."""
 
-    def __init__(self, pipe, every: int):
-        self.pipe, self.every = pipe, every
+    def __init__(self, pipe, every: int, progress=None):
+        self.pipe, self.every, self.progress = pipe, every, progress
         self.times: list[float] = []
         self.persons: list[int] = []  # persons reported per frame (the HOE batch grows with them)
         self.samples: list[dict] = []
@@ -215,6 +216,8 @@ class Sampler:
         if n % self.every == 0 or n == 1:
             self.samples.append({"frame": n, "rss_mb": round(rss_mb(), 2), "fds": open_fds(), "threads": threads(),
                                  "persons": len(result.persons), **sizes})
+        if self.progress is not None:
+            self.progress.update(n, f"rss {self.samples[-1]['rss_mb']:.0f} MB, {alive} tracks")
 
 
 def export_model(config: str, cache: Path) -> Path:
@@ -298,9 +301,13 @@ def run(args) -> dict:
     pipe = Pipeline(model, ScenePersons(frames), device=args.device, warn_untrained=False,
                     config=PipelineConfig(fps=scene.fps, shared_pool=args.device == "cpu"))
     pipe.warmup((scene.h, scene.w), runs=2)
-    sampler = Sampler(pipe, args.sample_every)
+    progress = ProgressLine(args.frames, "soak", unit="frames", enabled=not args.quiet)
+    sampler = Sampler(pipe, args.sample_every, progress)
     t0 = time.perf_counter()
-    summary = run_stream(frames, pipe, [], on_frame=sampler)
+    try:
+        summary = run_stream(frames, pipe, [], on_frame=sampler)
+    finally:
+        progress.close()
     res = {"settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
            "frames": summary.frames, "wall_s": round(time.perf_counter() - t0, 1), "ids_created": scene.spawned,
            "track_ids_created": max(pipe.seen_ids, default=0), "provider": pipe.estimator.provider,
@@ -351,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path)
     p.add_argument("--plot", type=Path, help="PNG of RSS and frame time against the frame index")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     return p
 
 

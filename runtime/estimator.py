@@ -90,9 +90,15 @@ class HoeEstimator:
     """A Part-HOE ONNX model on any ``runtime.session.Session``, configured from its own metadata."""
 
     def __init__(self, model_path: str | Path, device: str = "cpu", warn_untrained: bool = True,
-                 shared_pool: bool = False, session: Session | None = None, **session_kw):
+                 shared_pool: bool = False, session: Session | None = None, max_batch: int | None = None,
+                 **session_kw):
         """``session``: an already-open session (any object with the Session protocol); by default
-        ``make_session(model_path, device, shared_pool=..., **session_kw)`` makes one."""
+        ``make_session(model_path, device, shared_pool=..., **session_kw)`` makes one. ``max_batch``: the most
+        crops one model call takes (more run in several calls, so memory is bounded whatever the crowd);
+        None = any number in one call."""
+        if max_batch is not None and max_batch < 1:
+            raise HoeError(f"max_batch must be >= 1 (or None), got {max_batch}")
+        self.max_batch = max_batch
         self.path = Path(model_path)
         self.session = session or make_session(self.path, device, shared_pool=shared_pool, **session_kw)
         self.meta = parse_meta(self.session.metadata(), self.path)
@@ -142,9 +148,9 @@ class HoeEstimator:
         return crop_batch(image_bgr, boxes_xyxy, self.normalizer, output_hw=self.meta.input_hw)
 
     def infer(self, images: np.ndarray, heatmaps: bool = False) -> HoeOutput:
-        """Run a batch [N, 3, H, W] (N may be 0) and return the raw outputs. Heatmaps are fetched only when
-        asked for (and the model has them); orientation alone skips nothing in the graph, so export without
-        --keypoints for speed."""
+        """Run a batch [N, 3, H, W] (N may be 0) and return the raw outputs, in model calls of at most
+        ``max_batch`` crops. Heatmaps are fetched only when asked for (and the model has them); orientation
+        alone skips nothing in the graph, so export without --keypoints for speed."""
         if heatmaps and not self.has_heatmaps:
             raise HoeError(f"{self.path} has no heatmaps output; export it with --keypoints")
         names = [ORIENTATION, CONFIDENCE] + ([HEATMAPS] if heatmaps else [])
@@ -153,7 +159,10 @@ class HoeEstimator:
             return HoeOutput(np.zeros((0, self.meta.bins), np.float32), np.zeros((0,), np.float32),
                              np.zeros((0, NUM_JOINTS, *HEATMAP_HW), np.float32) if heatmaps else None)
         x = np.ascontiguousarray(images, dtype=self._input_dtype)
-        res = dict(zip(names, self.session.run(names, {INPUT_NAME: x})))
+        step = self.max_batch or n
+        parts = [self.session.run(names, {INPUT_NAME: x[i:i + step]}) for i in range(0, n, step)]
+        res = {name: (parts[0][k] if len(parts) == 1 else np.concatenate([p[k] for p in parts]))
+               for k, name in enumerate(names)}
         heat = res.get(HEATMAPS)
         return HoeOutput(orientation=res[ORIENTATION].astype(np.float32, copy=False),
                          confidence=res[CONFIDENCE].reshape(n).astype(np.float32, copy=False),
@@ -184,15 +193,17 @@ class HoeEstimator:
                 out[int(k)] = est
         return out
 
-    def warmup(self, batch_sizes=DEFAULT_WARMUP_BATCHES, runs: int = 2, largest: int = 0) -> None:
-        """Prepare the session for these batch sizes (OpenVINO compiles them now, not mid-stream), then run a
-        blank batch of one ``runs`` times (the first runs of any engine are slow), and one blank batch of
-        ``largest`` crops when it is over 1: an engine's working memory grows to the largest batch it has
-        run and then stays there, so that growth happens here rather than when the first crowd appears
-        (measured: +12.7 MB of RSS at the first 7-person frame of a soak on OpenVINO, bench/README.md)."""
-        self.session.prepare(list(batch_sizes))
+    def warmup(self, batch_sizes=DEFAULT_WARMUP_BATCHES, runs: int = 2) -> None:
+        """Prepare the session for these batch sizes (OpenVINO compiles them now, smallest first, so its static
+        compilation goes to batch 1), run a blank batch of one ``runs`` times (the first runs of any engine are
+        slow), then one blank batch of each larger size, largest first. An engine's working memory grows to
+        the largest batch it has run, and OpenVINO builds kernels once per new shape (~2 MB each): both now,
+        not when the first crowd appears (measured in a 10,000-frame soak: bench/README.md, section Soak)."""
+        sizes = sorted({int(n) for n in batch_sizes if int(n) >= 1})
+        self.session.prepare(sizes)
         h, w = self.input_hw
         for _ in range(runs):
             self.infer(np.zeros((1, 3, h, w), np.float32))
-        if largest > 1:
-            self.infer(np.zeros((int(largest), 3, h, w), np.float32))
+        for n in reversed(sizes):
+            if n > 1:
+                self.infer(np.zeros((n, 3, h, w), np.float32))

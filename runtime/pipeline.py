@@ -78,7 +78,7 @@ class PipelineConfig:
     kalman_gate_chi2: float | None = None  # e.g. 3.84: damp single-frame front/back flips; None = off
     shared_pool: bool = True  # detector + HOE on onnxruntime's process-wide thread pool (runtime/session.py)
     threads: int | None = None  # threads per engine (None: one per core); fewer helps on a CPU shared with others
-    warmup_persons: int = 8  # warm-up runs one HOE batch this large (capped by max_crops): memory peaks before frame 1
+    max_batch: int = 8  # most crops per HOE model call: memory stays bounded in a crowd; warm-up runs sizes 1..this
     detect_ahead: bool = False  # run_stream reads and detects frame t+1 in a worker thread during frame t's HOE
 
     def __post_init__(self) -> None:
@@ -93,8 +93,8 @@ class PipelineConfig:
                            f"{self.score_thr}")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise HoeError(f"min_confidence must be in [0, 1], got {self.min_confidence}")
-        if self.warmup_persons < 0:
-            raise HoeError(f"warmup_persons must be >= 0, got {self.warmup_persons}")
+        if self.max_batch < 1:
+            raise HoeError(f"max_batch must be >= 1, got {self.max_batch}")
         if self.threads is not None and self.threads < 1:
             raise HoeError(f"threads must be >= 1 (or None for one per core), got {self.threads}")
 
@@ -120,7 +120,7 @@ class Pipeline:
         self.device = device
         if isinstance(hoe_model, (str, Path)):
             hoe_model = HoeEstimator(hoe_model, device=device, shared_pool=c.shared_pool,
-                                     warn_untrained=warn_untrained, threads=c.threads)
+                                     warn_untrained=warn_untrained, threads=c.threads, max_batch=c.max_batch)
         self.estimator: HoeEstimator = hoe_model
         if detector is None:
             raise HoeError("a person source is needed: a person detector model (--detector) or a boxes file "
@@ -159,9 +159,10 @@ class Pipeline:
         """Warm both models up (the first runs of an engine are slow; OpenVINO compiles the likely person
         counts now, not mid-stream), then clear the timers. Touches no tracking state."""
         self.source.warmup(frame_hw, runs)
-        c = self.config
-        largest = min(c.warmup_persons, c.max_crops) if c.max_crops else c.warmup_persons
-        self.estimator.warmup(range(1, (c.max_crops or 3) + 1), runs, largest=largest)
+        largest = self.estimator.max_batch or self.config.max_batch
+        if self.config.max_crops:
+            largest = min(largest, self.config.max_crops)
+        self.estimator.warmup(range(1, largest + 1), runs)
         self.timer.reset()
 
     def detects_on(self, ordinal: int) -> bool:

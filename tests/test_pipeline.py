@@ -286,15 +286,31 @@ class RecordingSession:
         return self.inner.run(output_names, feeds)
 
 
-@pytest.mark.parametrize("max_crops,warmup_persons,largest", [(None, 8, 8), (3, 8, 3), (None, 0, None)])
-def test_warmup_runs_the_largest_batch_once(hoe_model_tiny, tmp_path, max_crops, warmup_persons, largest):
-    """Warm-up runs batch 1 ``runs`` times, then one batch of warmup_persons (capped by max_crops), so the
-    engine's working memory peaks before the first frame; 0 skips it."""
+@pytest.mark.parametrize("max_crops,max_batch,runs_after", [(None, 8, [8, 7, 6, 5, 4, 3, 2]), (3, 8, [3, 2]),
+                                                          (None, 1, [])])
+def test_warmup_runs_every_batch_size_once_largest_first(hoe_model_tiny, tmp_path, max_crops, max_batch, runs_after):
+    """Warm-up runs batch 1 ``runs`` times, then each size up to max_batch (capped by max_crops) once, largest
+    first, so the engine's memory and per-shape kernels are ready before the first frame."""
     session = RecordingSession(make_session(hoe_model_tiny))
-    est = HoeEstimator(hoe_model_tiny, session=session, warn_untrained=False)
-    config = PipelineConfig(shared_pool=False, max_crops=max_crops, warmup_persons=warmup_persons)
+    est = HoeEstimator(hoe_model_tiny, session=session, warn_untrained=False, max_batch=max_batch)
+    config = PipelineConfig(shared_pool=False, max_crops=max_crops, max_batch=max_batch)
     pipe = Pipeline(est, boxes_file(tmp_path, {0: []}), config=config)
     pipe.warmup((48, 64), runs=2)
-    assert session.batches == [1, 1] + ([largest] if largest else [])
-    with pytest.raises(HoeError, match="warmup_persons must be >= 0"):
-        PipelineConfig(warmup_persons=-1)
+    assert session.batches == [1, 1] + runs_after
+    with pytest.raises(HoeError, match="max_batch must be >= 1"):
+        PipelineConfig(max_batch=0)
+
+
+def test_a_crowd_runs_in_calls_of_at_most_max_batch_with_the_same_results(hoe_model_tiny):
+    """11 crops with max_batch 4: calls of 4, 4 and 3, whose outputs equal one call of 11 (a second
+    formulation: the unsplit batch)."""
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((11, 3, 256, 192)).astype(np.float32)
+    session = RecordingSession(make_session(hoe_model_tiny))
+    split = HoeEstimator(hoe_model_tiny, session=session, warn_untrained=False, max_batch=4).infer(x)
+    whole = HoeEstimator(hoe_model_tiny, warn_untrained=False).infer(x)
+    assert session.batches == [4, 4, 3]
+    np.testing.assert_allclose(split.orientation, whole.orientation, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(split.confidence, whole.confidence, rtol=0, atol=1e-6)
+    with pytest.raises(HoeError, match="max_batch must be >= 1"):
+        HoeEstimator(hoe_model_tiny, warn_untrained=False, max_batch=0)
