@@ -22,7 +22,9 @@ Every ``--sample-every`` frames it samples: RSS (``/proc/self/statm``), open fil
   thousand's after the warm-up, compared at equal person counts (each count both windows hold 50 frames
   of): a frame's time grows with its persons, and the crowd differs between the windows;
 - no id is ever reused: an id that the tracker removed never appears again.
-The command exits 4 (a check failed) when a check fails.
+The command exits 4 (a check failed) when a check fails. Beside the checks it reports each window's mean
+persons and the p50/p99 of the frame time without its HOE model call (the runtime's own code and the scene),
+so a drift can be told apart between the engine (or the machine) and the runtime's own state.
 """
 from __future__ import annotations
 
@@ -194,6 +196,8 @@ class Sampler:
         self.pipe, self.every, self.progress = pipe, every, progress
         self.times: list[float] = []
         self.persons: list[int] = []  # persons reported per frame (the HOE batch grows with them)
+        self.hoe: list[float] = []  # seconds of the frame spent in the HOE model call (the engine's part)
+        self._hoe_total = 0.0
         self.samples: list[dict] = []
         self.removed: set[int] = set()
         self.reused: list[int] = []
@@ -204,6 +208,9 @@ class Sampler:
         now = time.perf_counter()
         self.times.append(now - self._t)
         self.persons.append(len(result.persons))
+        hoe_total = self.pipe.timer.total_s.get("hoe", 0.0)
+        self.hoe.append(hoe_total - self._hoe_total)
+        self._hoe_total = hoe_total
         self._t = now
         self.removed.update(self.pipe.tracker.removed_ids)
         for p in result.persons:
@@ -261,6 +268,8 @@ def evaluate(sampler: Sampler, warmup: int, max_growth_mb: float, max_p99_drift:
     first, last = times[:k], times[-k:]
     by_count = drift_by_person_count(first, persons[:k], last, persons[-k:],
                                      min_frames=max(5, min(MIN_FRAMES_PER_COUNT, k // 5)))
+    # the frame without its HOE call: the runtime's own code (scene, tracking, crops, filters, writers)
+    rest = [t - h for t, h in zip(times, sampler.hoe[warmup:])]
     out = {
         "rss_at_warmup_mb": after[0]["rss_mb"] if after else None,
         "rss_end_mb": sampler.samples[-1]["rss_mb"] if sampler.samples else None,
@@ -272,7 +281,12 @@ def evaluate(sampler: Sampler, warmup: int, max_growth_mb: float, max_p99_drift:
         "last_p50_ms": round(percentile(last, 50), 2), "last_p99_ms": round(percentile(last, 99), 2),
         "window_frames": k, "first_mean_persons": round(float(np.mean(persons[:k])), 2) if k else None,
         "last_mean_persons": round(float(np.mean(persons[-k:])), 2) if k else None,
-        "p99_ratio_by_persons": by_count, "ids_reused": len(sampler.reused),
+        "p99_ratio_by_persons": by_count,
+        "first_p50_ms_without_hoe": round(percentile(rest[:k], 50), 2),
+        "last_p50_ms_without_hoe": round(percentile(rest[-k:], 50), 2),
+        "first_p99_ms_without_hoe": round(percentile(rest[:k], 99), 2),
+        "last_p99_ms_without_hoe": round(percentile(rest[-k:], 99), 2),
+        "ids_reused": len(sampler.reused),
         "table_over_alive_frames": sampler.max_ratio_violations,
     }
     growth = (out["rss_end_mb"] - out["rss_at_warmup_mb"]) if after else float("nan")
