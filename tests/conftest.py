@@ -54,6 +54,26 @@ def write_video(path, frames, fps: float = SMALL_VIDEO_FPS, fourcc: str = "mp4v"
     return Path(path)
 
 
+class RecordingSession:
+    """A Session that records what it is fed (the Session protocol lets a test hand a detector or an estimator
+    any object): ``feeds`` (copies), ``batches`` (the first input's batch size per run)."""
+
+    def __init__(self, inner):
+        self.inner, self.feeds = inner, []
+        self.path = inner.path
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    @property
+    def batches(self) -> list[int]:
+        return [int(next(iter(f.values())).shape[0]) for f in self.feeds]
+
+    def run(self, names, feeds):
+        self.feeds.append({k: v.copy() for k, v in feeds.items()})
+        return self.inner.run(names, feeds)
+
+
 def write_small_video_boxes(path, n: int) -> Path:
     """A ``--boxes`` file with ``small_video``'s rectangle in each of n frames (looping every
     SMALL_VIDEO_FRAMES), score 0.95."""

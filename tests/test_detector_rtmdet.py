@@ -21,22 +21,11 @@ from runtime.errors import HoeError
 from runtime.session import make_session
 from runtime.types import Frame
 
+from conftest import RecordingSession
+
 MEAN = np.array([103.53, 116.28, 123.675])  # mmdet RTMDet data_preprocessor, BGR order
 STD = np.array([57.375, 57.12, 58.395])
 FRAME = (751, 1000)  # h, w: into 640 x 640, ratio 0.64, content int(640.0) x int(480.64) = 640 x 480
-
-
-class RecordingSession:
-    def __init__(self, inner):
-        self.inner, self.feeds = inner, []
-        self.path = inner.path
-
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
-
-    def run(self, names, feeds):
-        self.feeds.append({k: v.copy() for k, v in feeds.items()})
-        return self.inner.run(names, feeds)
 
 
 def rtmlib_reference(img, in_hw=(640, 640), mean=MEAN, std=STD):

@@ -26,24 +26,11 @@ from runtime.errors import HoeError
 from runtime.session import make_session
 from runtime.types import Frame, PersonSource
 
+from conftest import RecordingSession
+
 WIDE = (576, 768)  # frame h, w: into 640 x 640, r = 5/6, content 640 x 480, top = bottom = 80
 R = 640 / 768
 CHAIR, CAR = 56, 2
-
-
-class RecordingSession:
-    """A Session that records what it is fed (the Session protocol lets a test hand the detector any object)."""
-
-    def __init__(self, inner):
-        self.inner, self.feeds = inner, []
-        self.path = inner.path
-
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
-
-    def run(self, names, feeds):
-        self.feeds.append({k: v.copy() for k, v in feeds.items()})
-        return self.inner.run(names, feeds)
 
 
 # ---------------------------------------------------------------- letterbox and tensor

@@ -22,7 +22,7 @@ from runtime.pipeline import Pipeline, PipelineConfig, StageTimer, choose_round_
 from runtime.session import Session, make_session
 from runtime.types import Frame, PersonSource
 
-from conftest import REPO, STUB_PERSON_BOX, small_video_frame
+from conftest import REPO, STUB_PERSON_BOX, RecordingSession, small_video_frame
 
 THREE = [[20, 40, 80, 200], [120, 30, 180, 210], [220, 50, 290, 220]]  # static, far apart (IoU 0)
 
@@ -270,20 +270,6 @@ def test_wrong_model_kinds_are_hoe_errors(hoe_model_tiny, yolox_stub_model, tmp_
         Pipeline(yolox_stub_model, boxes, config=cfg())
     with pytest.raises(HoeError, match="is a Part-HOE orientation model"):
         Pipeline(hoe_model_tiny, hoe_model_tiny, config=cfg())
-
-
-class RecordingSession:
-    """A real session that records the batch size of every run."""
-
-    def __init__(self, inner):
-        self.inner, self.batches = inner, []
-
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
-
-    def run(self, output_names, feeds):
-        self.batches.append(int(next(iter(feeds.values())).shape[0]))
-        return self.inner.run(output_names, feeds)
 
 
 @pytest.mark.parametrize("max_crops,max_batch,runs_after", [(None, 8, [8, 7, 6, 5, 4, 3, 2]), (3, 8, [3, 2]),
