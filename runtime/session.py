@@ -116,10 +116,10 @@ class OrtSession:
     """An onnxruntime ``InferenceSession`` behind the ``Session`` protocol."""
 
     def __init__(self, path: str | Path, device: str = "cpu", shared_pool: bool = False,
-                 sess_options: ort.SessionOptions | None = None):
+                 sess_options: ort.SessionOptions | None = None, threads: int | None = None):
         self.path = Path(path)
-        providers = providers_for(device)
-        so = sess_options or session_options(shared_pool)
+        providers = providers_for(device)  # first: a refused device must not create the process-wide pool
+        so = sess_options or session_options(shared_pool, intra_threads=threads)
         try:
             self.ort = ort.InferenceSession(str(self.path), sess_options=so, providers=providers)
         except Exception as e:  # onnxruntime raises its own exception types for invalid / unsupported files
@@ -167,5 +167,4 @@ def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = Fals
         return OpenVinoSession(path, threads=threads, precision=OPENVINO_DEVICES[device],
                                max_static_batches=DEFAULT_STATIC_BATCHES if max_static_batches is None
                                else max_static_batches)
-    return OrtSession(path, device, shared_pool=shared_pool,
-                      sess_options=sess_options or session_options(shared_pool, intra_threads=threads))
+    return OrtSession(path, device, shared_pool=shared_pool, sess_options=sess_options, threads=threads)

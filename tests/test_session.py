@@ -77,3 +77,26 @@ def test_threads_must_be_positive():
     from runtime.pipeline import PipelineConfig
     with pytest.raises(HoeError, match="threads must be >= 1"):
         PipelineConfig(threads=0)
+
+
+def test_a_refused_device_does_not_create_the_shared_pool(tmp_path):
+    """The device is checked before any thread pool is made: a refused --device cuda must leave the process able
+    to open per-session-threads sessions (found in the suite: it broke every later test that opens its own)."""
+    model = tmp_path / "t.onnx"
+    assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(model)]) == 0
+    code = textwrap.dedent(f"""
+        import onnxruntime as ort
+        from runtime.errors import HoeError
+        from runtime.session import make_session, _POOL
+        if "CUDAExecutionProvider" not in ort.get_available_providers():
+            try:
+                make_session({str(model)!r}, "cuda", shared_pool=True)
+            except HoeError:
+                pass
+        print(_POOL.threads)
+        ort.InferenceSession({str(model)!r}, providers=["CPUExecutionProvider"])  # per-session threads
+        print("ok")
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["None", "ok"]
