@@ -64,8 +64,14 @@ def constant_model(path, input_name: str, input_shape: list, outputs: dict[str, 
     graph = helper.make_graph(nodes, "detector_standin", [helper.make_tensor_value_info(input_name, itype,
                                                                                          list(input_shape))],
                               outs, initializer=inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)], ir_version=8,
-                              producer_name="parthoe-edge detector stand-in")
+    return save_graph(graph, path, opset, metadata, producer="parthoe-edge detector stand-in")
+
+
+def save_graph(graph, path, opset: int, metadata: dict[str, str] | None = None, producer: str = "parthoe-edge",
+               ir_version: int = 8) -> Path:
+    """Wrap an onnx.helper graph in a model with ``metadata``, check it with onnx's checker and save it."""
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)], ir_version=ir_version,
+                              producer_name=producer)
     for k, v in (metadata or {}).items():
         model.metadata_props.add(key=k, value=v)
     onnx.checker.check_model(model)

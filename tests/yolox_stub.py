@@ -28,8 +28,9 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
-import onnx
 from onnx import TensorProto, helper, numpy_helper
+
+from bench.detector_standins import save_graph
 
 STRIDES = (8, 16, 32)
 
@@ -136,11 +137,4 @@ def build_yolox_stub(path, input_size: int = 416, persons: Iterable[Sequence[flo
         [helper.make_tensor_value_info("output", TensorProto.FLOAT, [batch, n, 5 + num_classes])],
         initializer=[numpy_helper.from_array(raw[None], "raw"),
                      numpy_helper.from_array(np.zeros((), np.float32), "zero")])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)], ir_version=7,
-                              producer_name="parthoe-edge tests (yolox stub)")
-    for k, v in (metadata or {}).items():
-        model.metadata_props.add(key=k, value=v)
-    onnx.checker.check_model(model)
-    path = Path(path)
-    onnx.save(model, str(path))
-    return path
+    return save_graph(graph, path, opset, metadata, producer="parthoe-edge tests (yolox stub)", ir_version=7)
