@@ -15,7 +15,7 @@ path (walk and turn; stop and spin in place; walk backward) at ``rate_hz`` frame
 
 The person's position is exact for every source (a leg tracker in the paper; ``position="exact"``), so the
 sources differ only in orientation. With ``position="depth"`` (``--positions exact depth``) the robot sees
-the person's position as an RGB-D camera on it would (``bench.rpf_world.DepthPosition``: docs/depth.md's
+the person's position as an RGB-D camera on it would (``bench.worlds.following.DepthPosition``: docs/depth.md's
 noise model, 1-sigma ``--depth-noise`` x distance^2 along the viewing ray): the target pose, the feedforward
 velocity and the velocity source all use that position, while the ATE is still measured against the true
 person. Sources:
@@ -37,7 +37,7 @@ person. Sources:
 Recorded mode (``--recorded RECORD.json ...``): instead of the noise model, the HOE stream is a real model's
 outputs on a rendered clip, as ``python -m bench.temporal`` recorded them through the pipeline (one record
 per repeat): each frame's error against the clip's ground truth, its confidence and its 72-bin
-distribution (turned with the angle, ``rpf_world.shifted_probs``), and no estimate where the model gave
+distribution (turned with the angle, ``bench.worlds.following.shifted_probs``), and no estimate where the model gave
 none. The errors are then the model's own, with whatever its confidence says about them, rather than a noise
 model in which every outlier has a low confidence by construction. The rate is the clip's frame rate.
 
@@ -55,7 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.rpf_world import (
+from bench.worlds.following import (
     POSITIONS,
     SCENARIOS,
     Controller,

@@ -2,7 +2,7 @@
 
     python -m bench.temporal --model model.onnx [--clips DIR] [--seeds 0-5] [--no-demo] [--json out.json]
 
-1. render: held-out clips (bench/temporal_clips.py: seeded scripts of walks, turns at 45-360 deg/s, spins,
+1. render: held-out clips (bench/worlds/heading_clips.py: seeded scripts of walks, turns at 45-360 deg/s, spins,
    stops, approach and leave, partial views, the pillar; at 10, 15 and 30 FPS) and the demo clip
    (export.synthetic.render_video), each with per-frame ground truth and boxes; kept in --clips and reused;
 2. record: each clip through the real pipeline (runtime.pipeline.Pipeline on the video file, persons from
@@ -42,7 +42,7 @@ FPS_CYCLE = (10.0, 15.0, 30.0)
 
 def clip_dirs(root: Path, seeds, demo: bool) -> list[tuple[str, Path]]:
     """(name, folder) of every clip, rendered into ``root`` when not there yet."""
-    from bench.temporal_clips import render_clip
+    from bench.worlds.heading_clips import render_clip
 
     out = []
     for k, seed in enumerate(seeds):

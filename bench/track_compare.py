@@ -4,15 +4,15 @@
     python -m bench.track_compare 5 ablations                  # each change of issue 15 alone, and without
     python -m bench.track_eval --synthetic 20 --compare         # the same table with N = 20
 
-Scene sets: ``blobs`` (bench.scenes_blobs: background-subtraction walkers, 10 fps), ``ground``
-(bench.scenes_ground: perspective ground plane, occluders, false detections, 10 fps) and ``crowdF``
-(bench.scenes_crowd: a social-force crowd, people swerving, stopping and crossing, through the project's
+Scene sets: ``blobs`` (bench.worlds.blobs: background-subtraction walkers, 10 fps), ``ground``
+(bench.worlds.ground: perspective ground plane, occluders, false detections, 10 fps) and ``crowdF``
+(bench.worlds.crowd: a social-force crowd, people swerving, stopping and crossing, through the project's
 camera model, at F = 10, 15 or 30 fps; ``bench.track_real`` runs the same on a real trajectory file). Each
 tracker runs fresh on each seeded scene, updated on every frame, and is told the set's frame rate (ours:
-``frame_rate``; boxmot's ByteTrack and BoT-SORT: ``frame_rate``). ``bench.track_score`` scores the reports:
-box-level motmetrics (IDF1, ID switches, false positives, missed, MOTA), HOTA (``bench.track_hota``) and
-the detection-tied view. Trackers: ``bench.track_peers.TRACKERS`` (ours, before, two ByteTrack packages)
-and ``bench.track_boxmot.PEERS`` (boxmot's ByteTrack, OC-SORT, BoT-SORT, defaults and tuned; they run in
+``frame_rate``; boxmot's ByteTrack and BoT-SORT: ``frame_rate``). ``bench.tracking.score`` scores the reports:
+box-level motmetrics (IDF1, ID switches, false positives, missed, MOTA), HOTA (``bench.tracking.hota``) and
+the detection-tied view. Trackers: ``bench.tracking.peers.TRACKERS`` (ours, before, two ByteTrack packages)
+and ``bench.tracking.boxmot_peers.PEERS`` (boxmot's ByteTrack, OC-SORT, BoT-SORT, defaults and tuned; they run in
 boxmot's own environment and are skipped with a note when it is missing).
 """
 from __future__ import annotations
@@ -23,13 +23,13 @@ from functools import partial
 
 import numpy as np
 
-from bench import track_boxmot
-from bench.scenes_blobs import blob_scene
-from bench.scenes_crowd import crowd_scene
-from bench.scenes_ground import ground_scene
-from bench.track_hota import hota, scene_sequences
-from bench.track_peers import BEFORE, make_tracker
-from bench.track_score import box_scores, pooled_tied_scores
+from bench.tracking import boxmot_peers
+from bench.tracking.hota import hota, scene_sequences
+from bench.tracking.peers import BEFORE, make_tracker
+from bench.tracking.score import box_scores, pooled_tied_scores
+from bench.worlds.blobs import blob_scene
+from bench.worlds.crowd import crowd_scene
+from bench.worlds.ground import ground_scene
 from runtime.errors import CommandParser, UsageError, guarded_main
 
 SCENE_SETS = {"blobs": blob_scene, "ground": ground_scene, "crowd10": partial(crowd_scene, fps=10.0),
@@ -60,7 +60,7 @@ def run_set(set_name: str, seeds, tracker: str, options: dict | None = None, sce
     scenes = scenes if scenes is not None else [SCENE_SETS[set_name](s) for s in seeds]
     fps = SET_FPS.get(set_name, 10.0)
     if tracker.startswith("boxmot-"):
-        reports, ms = track_boxmot.run_peer(tracker, scenes, fps)
+        reports, ms = boxmot_peers.run_peer(tracker, scenes, fps)
         return score(set_name, tracker, scenes, reports, ms)
     reports, seconds, frames = [], 0.0, 0
     for scene in scenes:
@@ -78,7 +78,7 @@ def run_set(set_name: str, seeds, tracker: str, options: dict | None = None, sce
     return score(set_name, tracker, scenes, reports, 1000.0 * seconds / max(frames, 1))
 
 
-DEFAULT_TRACKERS = ("ours", "bytetrack", *track_boxmot.PEERS)
+DEFAULT_TRACKERS = ("ours", "bytetrack", *boxmot_peers.PEERS)
 
 
 def compare(seeds, sets=("blobs", "ground", "crowd10", "crowd15", "crowd30"), trackers=DEFAULT_TRACKERS,
@@ -87,9 +87,9 @@ def compare(seeds, sets=("blobs", "ground", "crowd10", "crowd15", "crowd30"), tr
     for s in sets:
         scenes = [SCENE_SETS[s](seed) for seed in seeds]
         for t in trackers:
-            if t.startswith("boxmot-") and not track_boxmot.available():
+            if t.startswith("boxmot-") and not boxmot_peers.available():
                 if log:
-                    print(f"note: {t} skipped (no boxmot environment at {track_boxmot.PYTHON})", file=log)
+                    print(f"note: {t} skipped (no boxmot environment at {boxmot_peers.PYTHON})", file=log)
                 continue
             rows.append(run_set(s, seeds, t, scenes=scenes))
             if log:

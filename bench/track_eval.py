@@ -31,10 +31,10 @@ no ground truth, so ID quality is judged by proxies:
 - tracker time: wall milliseconds per ``update``/``propagate`` call (mean, p95, max).
 
 ``--synthetic N`` is the ground-truth counterpart (no fewer-ids-at-any-price): the first N seeded scenes of
-``bench.scenes_blobs`` (walkers in a band as background subtraction sees them: hidden people, misses,
+``bench.worlds.blobs`` (walkers in a band as background subtraction sees them: hidden people, misses,
 merged blobs, upper-body and legs boxes, narrow distant people), scored detection-tied
-(``bench.track_score.tied_scores``: IDF1 on single-owner boxes, ID switches, glued ids). With
-``--compare`` it runs both scene sets (``bench.scenes_ground`` is the second, built on another camera
+(``bench.tracking.score.tied_scores``: IDF1 on single-owner boxes, ID switches, glued ids). With
+``--compare`` it runs both scene sets (``bench.worlds.ground`` is the second, built on another camera
 model) through ours, the tracker before issue 15 and two ByteTrack packages, scored box-level with
 motmetrics as well (``bench.track_compare``); ``--ablations`` runs each change of issue 15 alone and the
 whole without each. Those two need the ``bench`` extra (bench/README.md, tracking section).
@@ -52,8 +52,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from bench.scenes_blobs import blob_scene
-from bench.track_score import tied_scores
+from bench.tracking.score import tied_scores
+from bench.worlds.blobs import blob_scene
 from runtime.detect.boxes import ExternalBoxes
 from runtime.errors import CommandParser, HoeError, guarded_main
 from runtime.io.sources import video_frame_count
@@ -214,12 +214,12 @@ def evaluate(per_frame: list[Detections], tracker: Tracker, detect_every: int = 
 
 
 def synthetic_scene(seed: int):
-    """Scene set 1 (``bench.scenes_blobs.blob_scene``) as (per-frame Detections, per-frame owners)."""
+    """Scene set 1 (``bench.worlds.blobs.blob_scene``) as (per-frame Detections, per-frame owners)."""
     scene = blob_scene(seed)
     return scene.detections, scene.owners
 
 
-identity_scores = tied_scores  # the detection-tied scores, bench.track_score
+identity_scores = tied_scores  # the detection-tied scores, bench.tracking.score
 
 
 def evaluate_synthetic(seeds, options: dict) -> dict:

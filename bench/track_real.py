@@ -1,10 +1,10 @@
 """The tracker comparison on real pedestrian trajectories: a file in the ETH/UCY layout (``frame_id
 pedestrian_id x y`` in metres, 2.5 rows a second) seen through the project's camera model at 10, 15 and 30
-fps, with the detector model of ``bench.scenes_crowd``, scored like ``bench.track_compare``.
+fps, with the detector model of ``bench.worlds.crowd``, scored like ``bench.track_compare``.
 
     python -m bench.track_real --trajectories biwi_hotel.txt [--fps 10 15 30] [--seeds 3] [--trackers ours ...]
 
-Without ``--trajectories`` it runs the social-force crowd of ``bench.scenes_crowd`` instead (the ``crowdF``
+Without ``--trajectories`` it runs the social-force crowd of ``bench.worlds.crowd`` instead (the ``crowdF``
 sets of ``bench.track_compare``). Each seed draws the detector's noise, misses and false detections anew on
 the same trajectories; people's heights are drawn per seed too. The trajectories are linearly interpolated
 between the annotated rows (0.4 s apart), so motion within 0.4 s is straight at constant speed: turns and
@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import sys
 
-from bench.scenes_crowd import crowd_scene, load_trajectories
-from bench.track_boxmot import available
 from bench.track_compare import DEFAULT_TRACKERS, SET_FPS, markdown, run_set
+from bench.tracking.boxmot_peers import available
+from bench.worlds.crowd import crowd_scene, load_trajectories
 from runtime.errors import CommandParser, guarded_main
 
 

@@ -6,7 +6,7 @@ three frames is added, scores 0.3-0.95 (both score stages and the recovery stage
 updated on every frame; the wall time of ``update`` alone is measured (mean, median, p95 over the frames
 after a 50-frame warm-up) and the thread's CPU time (what the tracker costs when other processes share the
 cores), with the same detections for ours, the tracker before issue 15, sv.ByteTrack and, when their
-environment is there, boxmot's peers (``bench.track_boxmot``: their mean wall time per ``update``, timed
+environment is there, boxmot's peers (``bench.tracking.boxmot_peers``: their mean wall time per ``update``, timed
 inside their own process, all frames).
 """
 from __future__ import annotations
@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
-from bench.scenes_blobs import Scene
-from bench.track_boxmot import LAST_CPU_MS, PEERS, available, run_peer
-from bench.track_peers import make_tracker
+from bench.tracking.boxmot_peers import LAST_CPU_MS, PEERS, available, run_peer
+from bench.tracking.peers import make_tracker
+from bench.worlds.blobs import Scene
 from runtime.errors import CommandParser, guarded_main
 from runtime.types import Detections
 

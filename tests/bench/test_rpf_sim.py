@@ -9,9 +9,10 @@ import pytest
 
 import runtime.hoe.temporal
 import runtime.robot.follow
-from bench import rpf_sim, rpf_world
+from bench import rpf_sim
 from bench.rpf_sim import MODES, SOURCES, SimConfig, run_study, simulate
-from bench.rpf_world import SCENARIOS, Controller, HoeNoise, Segment, hoe_stream, person_path
+from bench.worlds import following
+from bench.worlds.following import SCENARIOS, Controller, HoeNoise, Segment, hoe_stream, person_path
 
 
 def _paper_pose(x, y, th, mode):
@@ -32,8 +33,8 @@ def study():
 def test_reuses_the_runtime_modules_not_copies():
     assert rpf_sim.follow_pose is runtime.robot.follow.follow_pose
     assert rpf_sim.hoe_to_robot_yaw is runtime.robot.follow.hoe_to_robot_yaw
-    assert rpf_world.ConfidenceGate is runtime.hoe.temporal.ConfidenceGate  # the sources of the simulated world
-    assert rpf_world.TrackSmoother is runtime.hoe.temporal.TrackSmoother
+    assert following.ConfidenceGate is runtime.hoe.temporal.ConfidenceGate  # the sources of the simulated world
+    assert following.TrackSmoother is runtime.hoe.temporal.TrackSmoother
 
 
 def test_person_paths_follow_the_script():
@@ -201,14 +202,14 @@ def test_cli_rejects_bad_settings(capsys):
 def test_shifted_probs_by_hand():
     p = np.zeros(72)
     p[10] = 1.0
-    np.testing.assert_allclose(rpf_world.shifted_probs(p, 5.0), np.roll(p, 1), atol=1e-12)  # one bin
-    np.testing.assert_allclose(rpf_world.shifted_probs(p, -360.0 + 5.0), np.roll(p, 1), atol=1e-12)
-    half = rpf_world.shifted_probs(p, 2.5)  # half a bin: half the mass on each of bins 10 and 11
+    np.testing.assert_allclose(following.shifted_probs(p, 5.0), np.roll(p, 1), atol=1e-12)  # one bin
+    np.testing.assert_allclose(following.shifted_probs(p, -360.0 + 5.0), np.roll(p, 1), atol=1e-12)
+    half = following.shifted_probs(p, 2.5)  # half a bin: half the mass on each of bins 10 and 11
     assert half[10] == pytest.approx(0.5) and half[11] == pytest.approx(0.5) and half.sum() == pytest.approx(1.0)
 
 
 def test_recorded_stream_errors_wrap_cycle_and_occlude():
-    st = rpf_world.recorded_stream(5, gt_deg=[350.0, 10.0, 0.0], est_deg=[10.0, 350.0, np.nan],
+    st = following.recorded_stream(5, gt_deg=[350.0, 10.0, 0.0], est_deg=[10.0, 350.0, np.nan],
                                    confidence=[0.9, 0.2, np.nan], probs=np.ones((3, 72)) / 72)
     np.testing.assert_allclose(st.error_deg, [20.0, -20.0, 0.0, 20.0, -20.0])  # 350 -> 10 is +20, not -340
     assert st.occluded.tolist() == [False, False, True, False, False]
@@ -237,7 +238,7 @@ def test_recorded_exact_model_drives_the_perfect_path(tmp_path):
     rec = rpf_sim.load_record(write_record(tmp_path))
     assert rec["rate_hz"] == 10.0 and len(rec["gt_deg"]) == 60
     person = person_path(SCENARIOS["stop_spin"], 10)
-    stream = rpf_world.recorded_stream(len(person), **{k: v for k, v in rec.items() if k != "rate_hz"})
+    stream = following.recorded_stream(len(person), **{k: v for k, v in rec.items() if k != "rate_hz"})
     assert not stream.occluded.any() and np.abs(stream.error_deg).max() < 1e-9
     for mode in MODES:
         a = simulate(person, stream, "perfect", mode, 10)

@@ -1,4 +1,4 @@
-"""bench.temporal / bench.temporal_clips / bench.temporal_rate without a model: the scripts, the replay of the
+"""bench.temporal / bench.worlds.heading_clips / bench.temporal_rate without a model: the scripts, the replay of the
 pipeline's smoothing step and the per-phase table against hand-worked values."""
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bench.temporal import replay
-from bench.temporal_clips import PHASES, make_script, script_rows, walk_yaw
 from bench.temporal_rate import replay_crowd
+from bench.worlds.heading_clips import PHASES, make_script, script_rows, walk_yaw
 from export.synthetic.figure import facing_vector
 from runtime.hoe.temporal import TrackSmoother
 from runtime.metrics import format_phase_table, phase_mae_table

@@ -122,7 +122,7 @@ def test_synthetic_scenes_are_seeded_and_the_new_tracker_beats_the_old_there():
     b, ob = synthetic_scene(3)
     assert oa == ob and all(np.array_equal(x.boxes, y.boxes) for x, y in zip(a, b))
     assert any(None in own for own in oa) and sum(len(d) for d in a) > 500  # merged boxes, busy scene
-    from bench.track_peers import BEFORE
+    from bench.tracking.peers import BEFORE
 
     new = evaluate_synthetic(range(3), {})
     old = evaluate_synthetic(range(3), BEFORE)
@@ -237,8 +237,8 @@ def test_box_scores_hand_counted():
     # false box 4. Switches 1, FP 2, missed 1 of 6: MOTA 1 - 4/6. IDF1: best pairs A-1 (2 boxes) and B-2
     # (2 boxes): IDTP 4 over 6 true and 7 reported boxes: 8 / 13.
     pytest.importorskip("motmetrics")
-    from bench.scenes_blobs import Scene
-    from bench.track_score import box_scores
+    from bench.tracking.score import box_scores
+    from bench.worlds.blobs import Scene
 
     a, b = [0, 0, 10, 30], [50, 0, 60, 30]
     b_off = [50, 0, 60, 30 * 0.4]  # inside B, 40 % of its area: IoU 0.4

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from bench import track_boxmot
-from bench.scenes_crowd import CAMERA, IMG_H, crowd_scene, crowd_walkers, load_trajectories, world_to_pixel
-from bench.track_hota import ALPHAS, hota
+from bench.tracking import boxmot_peers
+from bench.tracking.hota import ALPHAS, hota
+from bench.worlds.crowd import CAMERA, IMG_H, crowd_scene, crowd_walkers, load_trajectories, world_to_pixel
 from runtime.errors import HoeError
 
 B = np.array([[0.0, 0.0, 10.0, 20.0]])
@@ -89,10 +89,10 @@ def test_eth_layout_reader(tmp_path):
 
 
 def test_boxmot_peer_settings():
-    base, s = track_boxmot.settings_for("boxmot-bytetrack-tuned", 15.0)
-    assert base == "bytetrack" and s["frame_rate"] == 15 and s["track_thresh"] == track_boxmot.TUNED["bytetrack"][
+    base, s = boxmot_peers.settings_for("boxmot-bytetrack-tuned", 15.0)
+    assert base == "bytetrack" and s["frame_rate"] == 15 and s["track_thresh"] == boxmot_peers.TUNED["bytetrack"][
         "track_thresh"]
-    base, s = track_boxmot.settings_for("boxmot-ocsort", 30.0)
-    assert base == "ocsort" and "frame_rate" not in s and s == track_boxmot.DEFAULTS["ocsort"]
+    base, s = boxmot_peers.settings_for("boxmot-ocsort", 30.0)
+    assert base == "ocsort" and "frame_rate" not in s and s == boxmot_peers.DEFAULTS["ocsort"]
     with pytest.raises(HoeError, match="unknown boxmot peer"):
-        track_boxmot.settings_for("boxmot-deepocsort", 10.0)
+        boxmot_peers.settings_for("boxmot-deepocsort", 10.0)

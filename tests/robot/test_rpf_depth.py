@@ -7,7 +7,7 @@ import pytest
 
 from bench import rpf_sim
 from bench.rpf_sim import MODES, SOURCES, SimConfig, run_study, simulate
-from bench.rpf_world import SCENARIOS, DepthPosition, HoeNoise, hoe_stream, person_path
+from bench.worlds.following import SCENARIOS, DepthPosition, HoeNoise, hoe_stream, person_path
 
 
 def test_depth_position_moves_along_the_ray_by_k_rho_squared():

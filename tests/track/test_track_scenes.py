@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bench.scenes_blobs import blob_scene
-from bench.scenes_ground import IMG_H, IMG_W, ground_scene, project
+from bench.worlds.blobs import blob_scene
+from bench.worlds.ground import IMG_H, IMG_W, ground_scene, project
 
 
 def test_projection_hand_values():

@@ -202,7 +202,7 @@ def test_propagate_counts_misses_and_ends_tracks():
 
 # ---------------------------------------------------------------- recovery stage and coasting bound
 
-# the tracker before issue 15 (bench.track_peers.BEFORE), and that without its recovery stage and coast bound
+# the tracker before issue 15 (bench.tracking.peers.BEFORE), and that without its recovery stage and coast bound
 BEFORE = dict(min_hits=1, birth_margin=0.0, match_iou=0.3, fuse_score=False, part_aware=False,
               recover_motion=False, reliable_rate=0.0, max_misses=30, recover_dist=0.5)
 PLAIN = dict(BEFORE, recover_max_misses=0, max_coast=float("inf"))

@@ -1,9 +1,9 @@
 """Runs boxmot's motion-only trackers inside boxmot's own virtual environment (bench/README.md, tracking
-section, has the install line); ``bench.track_boxmot`` starts it as a subprocess. It imports only numpy and
+section, has the install line); ``bench.tracking.boxmot_peers`` starts it as a subprocess. It imports only numpy and
 boxmot, never ``runtime``: boxmot brings torch and opencv-python, which must not meet the runtime's
 opencv-python-headless.
 
-    /work/venvs/boxmot/bin/python bench/track_boxmot_worker.py IN.npz OUT.npz
+    /work/venvs/boxmot/bin/python bench/tracking/boxmot_worker.py IN.npz OUT.npz
 
 IN holds ``tracker`` (bytetrack | ocsort | botsort), ``settings`` (JSON: keyword arguments for the tracker),
 ``fps``, ``n_scenes`` and, per scene s, ``dets_s`` (all detections, (N, 6): frame, x1, y1, x2, y2, score).

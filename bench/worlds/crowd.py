@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.scenes_blobs import Scene
+from bench.worlds.blobs import Scene
 from runtime.errors import HoeError
 from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
 from runtime.types import Detections

@@ -15,7 +15,7 @@ constant speed with a sideways sway, entering and leaving the scene at random fr
   detections other than merged blobs.
 
 Ground truth per frame: every person on screen that is not hidden, with their true (uncut, noise-free)
-box. The scene set of ``bench.scenes_ground`` is built on another camera model on purpose.
+box. The scene set of ``bench.worlds.ground`` is built on another camera model on purpose.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Scene set 2 for the tracker evaluation: people on a ground plane seen by a pitched pinhole camera, with
 static occluders and a CNN-like detector that draws what it sees and also sees things that are not there.
 
-Built apart from ``bench.scenes_blobs`` on purpose (another camera, motion, occlusion and false-detection
+Built apart from ``bench.worlds.blobs`` on purpose (another camera, motion, occlusion and false-detection
 model), so that a tracker tuned on one set is checked on the other.
 
 Camera: 960 x 540 px, focal length 700 px, principal point at the centre, 3 m above the ground, pitched
@@ -41,7 +41,7 @@ import math
 
 import numpy as np
 
-from bench.scenes_blobs import Scene
+from bench.worlds.blobs import Scene
 from runtime.types import Detections
 
 IMG_W, IMG_H, FOCAL = 960.0, 540.0, 700.0
@@ -146,7 +146,7 @@ def _person_like_box(rng, cx, bottom, h):
 
 def ground_scene(seed: int, n: int = 14, frames: int = 200) -> Scene:
     """The seeded scene described in the module docstring."""
-    rng = np.random.default_rng(10_000 + seed)  # apart from scenes_blobs' seeds
+    rng = np.random.default_rng(10_000 + seed)  # apart from blobs.py's seeds
     walkers = [(*_walk(rng, frames), rng.uniform(1.55, 1.95)) for _ in range(n)]
     occ = _occluders(rng)
     clutter = [_person_like_box(rng, rng.uniform(60, IMG_W - 60), rng.uniform(200, IMG_H - 10),

@@ -1,5 +1,5 @@
 """boxmot's motion-only trackers as peers of ``bench.track_compare``: ByteTrack, OC-SORT and BoT-SORT (no ReID),
-run in boxmot's own virtual environment through ``bench/track_boxmot_worker.py`` (a subprocess: boxmot
+run in boxmot's own virtual environment through ``bench/tracking/boxmot_worker.py`` (a subprocess: boxmot
 pulls torch and opencv-python, never installed next to the runtime). Install (bench/README.md):
 
     python3 -m venv /work/venvs/boxmot && /work/venvs/boxmot/bin/pip install torch==2.13.0 \\
@@ -29,7 +29,7 @@ import numpy as np
 from runtime.errors import HoeError
 from runtime.types import Track
 
-WORKER = Path(__file__).with_name("track_boxmot_worker.py")
+WORKER = Path(__file__).with_name("boxmot_worker.py")
 PYTHON = os.environ.get("BOXMOT_PYTHON", "/work/venvs/boxmot/bin/python")
 
 DEFAULTS = {
