@@ -235,42 +235,52 @@ def parse_schedule(text: str) -> HoeSchedule:
 @dataclass
 class BudgetPlan:
     detect_every: int  # K: the detector on every K-th frame
-    crops: int | None  # N: persons with HOE a frame (None: every person)
+    crops: int | None  # N: persons with HOE on a frame that has HOE (None: every person)
+    hoe_every: int = 1  # E: HOE on every E-th frame (the others only predict); > 1 only when one crop does not fit
 
 
 class FrameBudget:
     """A frame budget (``PipelineConfig.target_fps``, ``hoe-infer --target-fps N``): how often the detector
-    runs and how many persons get HOE on a frame, chosen from the stage times measured while running.
+    runs, how many persons get HOE on a frame and, when not even one crop a frame fits, on which frames HOE runs
+    at all; chosen from the stage times measured while running.
 
     Costs (milliseconds, exponential moving averages of what the pipeline measured, weight ``smoothing`` for
     the newest frame): D a detector call, C one HOE crop (the HOE stage's time over its crops; a model call costs
     about the same per crop at the batch sizes a frame has), F the rest of a frame (tracking, cropping,
-    smoothing, the robot stage: whatever ``Pipeline.process`` took besides detection and HOE; the writers run
-    outside it and are not counted, so leave them some room in the target). With the
-    detector on every K-th frame and N crops a frame, a frame costs on average D / K + F + N C, and the budget
-    is B = 1000 / target_fps. The plan is the smallest K in 1 .. max_detect_every for which at least one crop
-    fits, then the largest N that fits at that K:
+    smoothing, the robot stage: whatever ``Pipeline.process`` took besides detection and HOE, plus the time
+    between the end of one call and the start of the next, where the stream loop decodes the next frame and the
+    writers run; a gap longer than half the budget is a source waiting for its next frame and counts 0). With
+    the detector on every K-th frame, N crops on every E-th frame, a frame costs on average D / K + F + N C / E,
+    and the budget is
+    B = 1000 / target_fps. The room left for HOE at detector rate K is R(K) = B - D / K - F. The plan:
 
-        N(K) = floor((B - D / K - F) / C),  K = min{K : N(K) >= 1},  N = min(N(K), persons)
+        N(K) = floor(R(K) / C),  K = min{K : N(K) >= 1},  N = min(N(K), persons),  E = 1;
 
-    (when no K lets a crop fit, K = max_detect_every and N = 1: the followed person is never dropped). The
-    persons get HOE by ``runtime.pipeline.FollowFirst(N - 1)``: the followed person every frame, the others
-    round-robin, so the follow target's heading keeps the full rate (its MAE against the HOE rate:
-    bench/README.md, section HOE rate). Until a stage has been measured the plan is K = 1 and every person,
-    so the first frames measure everything. Each frame's decision is in its JSON line
-    (``FrameResult.ran``: whether the detector ran, how many crops).
+    when no K lets a crop fit on every frame: K = max_detect_every, N = 1 and E = the smallest whole number with
+    C / E <= R(K), i.e. E = ceil(C / R(K)), at most ``max_hoe_every`` (also when R(K) <= 0): the followed
+    person's HOE then runs on every E-th frame and its filter predicts the frames between (what that costs in
+    heading MAE: bench/README.md, section HOE rate). The persons get HOE by ``runtime.pipeline.FollowFirst(N -
+    1)``: the followed person on every HOE frame, the others round-robin. Until a stage has been measured the
+    plan is K = 1 and every person, so the first frames measure everything. Each frame's decision is in its JSON
+    line (``FrameResult.ran``: whether the detector ran, how many crops, the plan's K, N and E).
     """
 
-    def __init__(self, target_fps: float, max_detect_every: int = 4, smoothing: float = 0.2):
+    def __init__(self, target_fps: float, max_detect_every: int = 4, smoothing: float = 0.2,
+                 max_hoe_every: int = 3):
         if not (target_fps > 0 and math.isfinite(target_fps)):
             raise ValueError(f"target_fps must be a positive number, got {target_fps}")
+        if max_detect_every < 1 or max_hoe_every < 1:
+            raise ValueError(f"max_detect_every and max_hoe_every must be >= 1, got {max_detect_every}, "
+                             f"{max_hoe_every}")
         self.budget_ms = 1000.0 / float(target_fps)
         self.max_detect_every = int(max_detect_every)
+        self.max_hoe_every = int(max_hoe_every)
         self.smoothing = float(smoothing)
         self.detect_ms: float | None = None
         self.crop_ms: float | None = None
         self.other_ms: float | None = None
         self._since_detect: int | None = None  # frames since the detector last ran (None: never)
+        self._since_hoe: int | None = None  # frames since HOE last ran (None: never)
 
     def _ewma(self, old: float | None, new: float) -> float:
         return new if old is None else (1.0 - self.smoothing) * old + self.smoothing * new
@@ -287,17 +297,25 @@ class FrameBudget:
     def plan(self, persons: int) -> BudgetPlan:
         if self.detect_ms is None or self.crop_ms is None or self.other_ms is None:
             return BudgetPlan(1, None)
+        room = 0.0
         for k in range(1, self.max_detect_every + 1):
             room = self.budget_ms - self.detect_ms / k - self.other_ms
             n = math.floor(room / self.crop_ms) if self.crop_ms > 0 else persons
             if n >= 1:
                 return BudgetPlan(k, max(1, min(n, max(persons, 1))))
-        return BudgetPlan(self.max_detect_every, 1)
+        every = math.ceil(self.crop_ms / room) if room > 0 else self.max_hoe_every
+        return BudgetPlan(self.max_detect_every, 1, min(max(every, 1), self.max_hoe_every))
 
     def detect_now(self, plan: BudgetPlan) -> bool:
         """Whether the detector runs on this frame under ``plan`` (K frames since it last ran, or never)."""
         run = self._since_detect is None or self._since_detect + 1 >= plan.detect_every
         self._since_detect = 0 if run else self._since_detect + 1
+        return run
+
+    def hoe_now(self, plan: BudgetPlan) -> bool:
+        """Whether HOE runs on this frame under ``plan`` (E frames since it last ran, or never)."""
+        run = self._since_hoe is None or self._since_hoe + 1 >= plan.hoe_every
+        self._since_hoe = 0 if run else self._since_hoe + 1
         return run
 
 
@@ -334,6 +352,7 @@ class Pipeline:
         self.schedule: HoeSchedule = parse_schedule(c.hoe_schedule)  # replaceable by any HoeSchedule
         self._target_id: int | None = None  # the robot stage's followed person, last frame
         self.budget = FrameBudget(c.target_fps) if c.target_fps else None
+        self._process_end: float | None = None  # when the last process() returned (the budget's between-frames time)
         self.timer = StageTimer()
         self.frames = 0  # frames processed
         self.hoe_calls = 0  # model calls made (at most one per frame)
@@ -393,7 +412,7 @@ class Pipeline:
                 i: (self._smoothers[i].std_deg if i in self._smoothers else None) for i in ids}, self._target_id)
             schedule = self.schedule if plan is None or plan.crops is None else FollowFirst(plan.crops - 1)
             chosen = set(choose_round_robin(sorted(schedule.choose(ids, state)), self._last_estimated,
-                                            c.max_crops))
+                                            c.max_crops)) if plan is None or self.budget.hoe_now(plan) else set()
             to_crop = [t for t in tracks if t.id in chosen]
             batch = self.estimator.crop(frame.image, np.array([t.box for t in to_crop], np.float32).reshape(-1, 4))
         estimates: dict[int, Estimate | None] = {}  # None: the model's output for this crop was not usable
@@ -427,9 +446,14 @@ class Pipeline:
             d_ms = 1e3 * (timer.total_s.get("detect", 0.0) - spent0[0])
             h_ms = 1e3 * (timer.total_s.get("hoe", 0.0) - spent0[1])
             total_ms = 1e3 * (time.perf_counter() - t_frame)
-            self.budget.observe(d_ms if run_detector else None, h_ms, len(estimates), total_ms - d_ms - h_ms)
+            between = 0.0 if self._process_end is None else 1e3 * (t_frame - self._process_end)
+            if between > 0.5 * self.budget.budget_ms:  # the source was waiting for its next frame: not work
+                between = 0.0
+            self.budget.observe(d_ms if run_detector else None, h_ms, len(estimates),
+                                total_ms - d_ms - h_ms + between)
             result.ran = {"detect": bool(run_detector), "crops": len(estimates), "detect_every": plan.detect_every,
-                          "crop_budget": plan.crops}
+                          "crop_budget": plan.crops, "hoe_every": plan.hoe_every}
+            self._process_end = time.perf_counter()
         return result
 
     def _person(self, track: Track, est: Estimate | None, cut: bool, ran: bool) -> PersonResult:

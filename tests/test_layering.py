@@ -225,6 +225,7 @@ def test_bench_top_level_holds_the_commands_and_its_packages_the_rest():
     for pkg in ("worlds", "tracking"):
         libs = [p for p in (bench / pkg).glob("*.py") if p.name != "__init__.py"]
         assert libs
-        commands = [p.name for p in libs if MAIN_GUARD in p.read_text(encoding="utf-8") and not p.stem.endswith("_worker")]
+        commands = [p.name for p in libs
+                    if MAIN_GUARD in p.read_text(encoding="utf-8") and not p.stem.endswith("_worker")]
         assert commands == [], f"bench.{pkg} holds a command: {commands}"
     assert {p.parent.name for p in bench.glob("*/__init__.py")} == {"latency", "worlds", "tracking"}

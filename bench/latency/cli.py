@@ -22,6 +22,7 @@ from bench.latency.floor import GEMM_SIZE, GEMM_SIZE_QUICK, attach_floors, floor
 from bench.latency.machine import cpu_count, loadavg, machine_info
 from bench.latency.pipeline_runs import (
     cli_worker,
+    fast_specs,
     measure_hoe_infer,
     measure_pipelines,
     pipeline_specs,
@@ -139,6 +140,8 @@ def run(args) -> dict:
             specs = pipeline_specs(quick, {v.name for v in variants}, files, det_paths[416], clip.video, slot_boxes,
                                    frame.shape[:2], n_frames, cache)
             keep = set(args.pipeline_runs.split(",")) if args.pipeline_runs else None
+            specs += fast_specs(res["hoe"], {v.name: v for v in variants}, files, det_paths[416], clip.video,
+                                slot_boxes, frame.shape[:2], n_frames, cache, quick)
             specs = [sp for sp in specs if keep is None or sp["tag"] in keep]
             res["pipeline"] += measure_pipelines(specs, cache, log)
             if keep is None or "hoe-infer" in keep:

@@ -57,6 +57,47 @@ class StandInPersons:
         self.detector.warmup(frame_hw, runs)
 
 
+FAITHFUL_ARGMAX = 0.99  # a fast file is faithful when the argmax stays within one bin on >= 99 % of crops
+
+
+def fastest_faithful(hoe: dict) -> str | None:
+    """The variant ``--device auto`` should pick on this host, from this run: the fastest at batch 1 (median) among
+    the CPU variants without heatmaps whose drift against PyTorch keeps the argmax within one bin on at least
+    ``FAITHFUL_ARGMAX`` of the crops at batch 1 and 3 (on this CPU: a full-range int8 file that saturates in
+    int16 without VNNI fails here; docs/cpu_paths.md). None when no variant was timed."""
+    ok = []
+    for k, e in hoe.items():
+        if "@" in k or e["heatmaps"] or e["device"] != "cpu" or e["backend"] == "torch":
+            continue
+        drifts = [e.get("drift"), (hoe.get(f"{k}@b3") or {}).get("drift")]
+        if all(d is not None and d["argmax_within_1_bin"] >= FAITHFUL_ARGMAX for d in drifts):
+            ok.append(k)
+    return min(ok, key=lambda k: hoe[k]["median_ms"]) if ok else None
+
+
+def fast_specs(hoe: dict, variants_by_name: dict, files, det_model, video, slot_boxes, frame_hw, frames,
+               cache, quick: bool = False) -> list[dict]:
+    """The pipeline on this host's fastest faithful variant (``fastest_faithful``): every frame at 1 and 3
+    persons and every walker, and the frame budget (``--target-fps``) with the nearest person followed: 25 FPS
+    on every walker and 15 FPS at 3 persons (--quick: the first and the 25 FPS budget only)."""
+    name = fastest_faithful(hoe)
+    if name is None:
+        return []
+    v = variants_by_name[name]
+    spec = dict(detector="standin", detector_model=str(det_model), video=str(video), frames=frames,
+                frame_hw=list(frame_hw), mode="every-frame", detect_every=1, prefetch=False, static_batches=None,
+                detect_ahead=False, threads=None, variant=name, hoe_backend=v.backend,
+                hoe_precision=v.precision if v.backend == "openvino" else None, model=str(files[v.file]),
+                detector_backend="onnxruntime", detector_precision=None)
+    runs = [("fast-1p", spec, 1), ("fast-3p", spec, 3), ("fast-all", spec, "all"),
+            ("fast-budget25-all", dict(spec, mode="budget", target_fps=25.0, follow=True), "all"),
+            ("fast-budget15-3p", dict(spec, mode="budget", target_fps=15.0, follow=True), 3)]
+    if quick:
+        runs = [runs[0], runs[3]]
+    return [dict(sp, tag=tag, persons=persons, boxes=str(slot_boxes[persons]),
+                 output_json=str(cache / f"pipe-{tag}.jsonl")) for tag, sp, persons in runs]
+
+
 def pipeline_specs(quick: bool, variant_names: set[str], files, det_model, video, slot_boxes, frame_hw,
                    frames, cache) -> list[dict]:
     """The pipeline runs (each a fresh worker process).
@@ -120,7 +161,7 @@ def measure_pipelines(specs: list[dict], cache: Path, log) -> list[dict]:
         det_prec = f" {spec['detector_precision']}" if spec["detector_precision"] else ""
         r.update(tag=spec["tag"], persons=spec["persons"], variant=spec["variant"], mode=spec["mode"],
                  detect_every=spec["detect_every"], prefetch=spec["prefetch"], detect_ahead=spec["detect_ahead"],
-                 threads=spec["threads"],
+                 threads=spec["threads"], target_fps=spec.get("target_fps"),
                  static_batches=spec["static_batches"] if spec["hoe_backend"] == "openvino" else None,
                  detector=f"yolox-nano stand-in@416 ({spec['detector_backend']}{det_prec}) + bg boxes",
                  runner="bench worker", load=meter.summary())
@@ -202,6 +243,37 @@ def parse_hoe_infer_summary(stderr: str) -> dict:
     return out
 
 
+def follow_stage(frame_hw):
+    """A robot stage that follows the nearest person, for the budget runs: a pinhole camera with a 60 degree
+    horizontal field of view at the image centre, 3 m up and pitched 20 degrees down (a street camera like
+    vtest.avi's; the geometry only decides who is nearest, the costs are the stage's own)."""
+    from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
+    from runtime.robot.frame import FollowConfig, RobotFrame
+
+    h, w = int(frame_hw[0]), int(frame_hw[1])
+    f = (w / 2.0) / np.tan(np.radians(30.0))
+    intr = CameraIntrinsics(w, h, f, f, (w - 1) / 2.0, (h - 1) / 2.0)
+    return RobotFrame(CameraGeometry(intr, CameraMount.from_height_pitch(3.0, 20.0)), FollowConfig(mode="behind"))
+
+
+def target_rates(jsonl: str) -> dict:
+    """From a budget run's JSON lines: the share of frames with a follow target whose target got HOE that frame
+    (its "deg" is there), and its HOE rate in Hz at the run's FPS is that share times the FPS (done by the
+    caller); the share of frames the detector ran on."""
+    frames = with_target = target_hoe = detect = 0
+    for line in Path(jsonl).read_text().splitlines():
+        rec = json.loads(line)
+        frames += 1
+        detect += bool((rec.get("ran") or {}).get("detect"))
+        tid = rec.get("target_id")
+        if tid is None:
+            continue
+        with_target += 1
+        target_hoe += any(p["id"] == tid and p.get("deg") is not None for p in rec["persons"])
+    return {"target_frames": with_target, "target_hoe_share": round(target_hoe / max(with_target, 1), 4),
+            "detect_share": round(detect / max(frames, 1), 4)}
+
+
 def pipeline_worker(spec: dict) -> dict:
     """Inside the worker process: build the stages, warm up, run the stream loop, report (runtime only)."""
     from runtime.detect.boxes import ExternalBoxes
@@ -225,8 +297,9 @@ def pipeline_worker(spec: dict) -> dict:
                            threads=spec.get("threads"))
     estimator = HoeEstimator(spec["model"], session=session, warn_untrained=False)
     config = PipelineConfig(max_crops=spec.get("max_crops"), fps=10.0, detect_every=spec["detect_every"],
-                            detect_ahead=spec.get("detect_ahead", False))
-    pipe = Pipeline(estimator, source, config=config)
+                            detect_ahead=spec.get("detect_ahead", False), target_fps=spec.get("target_fps"))
+    pipe = Pipeline(estimator, source, config=config, robot=follow_stage(spec["frame_hw"]) if spec.get("follow")
+                    else None)
     pipe.warmup(tuple(spec["frame_hw"]), runs=3)  # compiles the person counts 1..3 (OpenVINO) as hoe-infer does
     ih, iw = estimator.input_hw
     if spec["persons"] != "all":
@@ -240,7 +313,8 @@ def pipeline_worker(spec: dict) -> dict:
     if run.broken is not None:
         raise RuntimeError(f"the video broke after {run.frames} frames: {run.broken}")
     n = max(run.frames, 1)
-    return {"frames": run.frames, "wall_s": round(run.wall_s, 2), "fps": round(run.fps, 2),
+    follow = target_rates(spec["output_json"]) if spec.get("follow") else {}
+    return {**follow, "frames": run.frames, "wall_s": round(run.wall_s, 2), "fps": round(run.fps, 2),
             "ms_per_frame": round(1000 * run.wall_s / n, 2),
             "stages_ms": {s: round(pipe.timer.mean_ms(s), 2) for s in STAGES},
             "persons_per_frame": round(run.persons / n, 3),

@@ -45,6 +45,13 @@ def target_checks(res: dict) -> list[dict]:
                            "variant": best["variant"], "detector": best["detector"], "value": best["fps"],
                            "coverage": best["orientation_coverage"],
                            "pass": best["fps"] >= fps and best["orientation_coverage"] >= 0.999})
+    for r in pipe:  # the frame budget on this host's fastest faithful variant, the nearest person followed
+        if r.get("mode") == "budget":
+            checks.append({"target": f"--target-fps {r['target_fps']:g}, {r['persons']} person(s): frames >= "
+                                     f"{r['target_fps']:g} FPS (follow target's HOE share "
+                                     f"{r.get('target_hoe_share', 0):.2f})",
+                           "variant": r["variant"], "detector": r["detector"], "value": r["fps"],
+                           "pass": r["fps"] >= r["target_fps"]})
     checks += ratio_checks(res)
     cli = [r for r in pipe if r.get("runner") == "hoe-infer"]
     for r in cli:

@@ -48,10 +48,13 @@ class GridHeadingFilter:
     """Heading x turn-rate histogram filter (see the module docstring). ``update`` / ``predict`` return the
     heading in [0, 360) (None before the first measurement); ``std_deg`` its 1-sigma."""
 
+    # Defaults: chosen by a random search on bench.temporal's tuning clips (seeds 10-15, not the reported ones)
+    # for the lowest MAE with the smallest excess over raw in any phase; their 1-sigma then needs no scaling
+    # (bench/README.md, section Temporal).
     def __init__(self, dt: float = 0.1, bins: int = 72, bin_offset_deg: float = 0.0, rate_step_deg: float = 45.0,
-                 rate_cells: int = 9, angle_std_deg: float = 20.0, rate_std_deg: float = 300.0,
-                 rate_prior_std_deg: float = 150.0, switch_s: float = 1.0, temper: float = 1.0,
-                 floor: float = 0.05, min_conf: float = 0.05, half_window_deg: float = 45.0,
+                 rate_cells: int = 9, angle_std_deg: float = 30.0, rate_std_deg: float = 150.0,
+                 rate_prior_std_deg: float = 200.0, switch_s: float = 0.7, temper: float = 2.5,
+                 floor: float = 0.01, min_conf: float = 0.05, half_window_deg: float = 60.0,
                  fallback_std_deg: float = 15.0, std_scale: float = 1.0, spread: str = "circle"):
         if bins < 8 or rate_cells < 0 or not dt > 0:
             raise ValueError(f"need bins >= 8, rate_cells >= 0, dt > 0; got {bins}, {rate_cells}, {dt}")

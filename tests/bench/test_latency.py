@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 from bench.latency.clip import person_slots
-from bench.latency.pipeline_runs import STAGES, StandInPersons, cli_runs, parse_hoe_infer_summary, pipeline_specs
+from bench.latency.pipeline_runs import (
+    STAGES,
+    StandInPersons,
+    cli_runs,
+    fastest_faithful,
+    parse_hoe_infer_summary,
+    pipeline_specs,
+)
 from runtime.detect.boxes import ExternalBoxes
 from runtime.detect.yolox import num_anchors
 from runtime.errors import HoeError
@@ -135,8 +142,12 @@ def test_quick_json_pipeline_runs(quick_run):
     runs = res["pipeline"]
     workers = [r for r in runs if r["runner"] == "bench worker"]
     assert {r["persons"] for r in workers} == {1, 3, "all"}
-    every = [r for r in workers if r["persons"] == "all"]  # every box of the clip's boxes file, each frame
+    every = [r for r in workers if r["persons"] == "all" and r["mode"] == "every-frame"]  # every box, each frame
     assert len(every) == 1 and every[0]["orientation_coverage"] == 1.0 and every[0]["persons_per_frame"] > 1
+    budget = [r for r in workers if r["mode"] == "budget"]  # --target-fps 25 on every walker, nearest followed
+    assert len(budget) == 1 and budget[0]["target_fps"] == 25.0 and budget[0]["persons"] == "all"
+    assert budget[0]["target_frames"] > 0 and 0.0 < budget[0]["target_hoe_share"] <= 1.0
+    assert any(c["target"].startswith("--target-fps 25") for c in res["targets"])
     workers = [r for r in workers if r["persons"] != "all"]
     for r in workers:
         assert r["mode"] == "every-frame" and r["fps"] > 0 and r["frames"] == 12
@@ -379,3 +390,22 @@ def test_person_heights_at_input_sizes_hand_computed(tmp_path):
     assert got[416]["below"] == {24: round(1 / 3, 4), 32: round(1 / 3, 4)}
     assert got[320]["below"] == {24: round(1 / 3, 4), 32: round(2 / 3, 4)}
     assert got[320]["median_px"] == 25.0
+
+
+def test_fastest_faithful_skips_a_fast_file_that_drifts():
+    """By hand: int8 is fastest but keeps the argmax within a bin on only 75 % of crops (the AVX2 int16
+    saturation); 7-bit is next and faithful at batch 1 and 3; fp32 is slower; torch and heatmap variants never
+    count; a variant without its batch-3 drift is not known to be faithful."""
+    def e(ms, argmax, backend="onnxruntime", heatmaps=False):
+        return {"median_ms": ms, "backend": backend, "device": "cpu", "heatmaps": heatmaps,
+                "drift": None if argmax is None else {"argmax_within_1_bin": argmax}}
+    hoe = {"torch_fp32": e(120.0, None, backend="torch"),
+           "ort_int8_dyn": e(55.0, 0.75), "ort_int8_dyn@b3": e(150.0, 0.74),
+           "ort_int8_dyn_rr": e(57.0, 1.0), "ort_int8_dyn_rr@b3": e(160.0, 0.995),
+           "ort_int8_dyn_kp": e(40.0, 1.0, heatmaps=True), "ort_int8_dyn_kp@b3": e(100.0, 1.0, heatmaps=True),
+           "ort_fp32": e(90.0, 1.0), "ort_fp32@b3": e(250.0, 1.0),
+           "ort_fp16": e(50.0, 1.0)}  # no batch-3 entry
+    assert fastest_faithful(hoe) == "ort_int8_dyn_rr"
+    hoe["ort_int8_dyn_rr@b3"]["drift"]["argmax_within_1_bin"] = 0.98
+    assert fastest_faithful(hoe) == "ort_fp32"
+    assert fastest_faithful({"torch_fp32": e(1.0, None, backend="torch")}) is None
