@@ -78,7 +78,8 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
         return rec
     fps = float(json.loads((clip / "gt.json").read_text())["fps"])
     pipe = Pipeline(model, ExternalBoxes(clip / "boxes.jsonl"), warn_untrained=False,
-                    config=PipelineConfig(fps=fps, temporal=temporal, shared_pool=False, threads=1, **config_kw))
+                    config=PipelineConfig(fps=fps, temporal=temporal, shared_pool=False, threads=1,
+                                          **{"hoe_schedule": "all", **config_kw}))
     meta = pipe.estimator.meta
     frames = []
     t0 = time.perf_counter()

@@ -31,7 +31,8 @@ from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, make_smoother
 from runtime.metrics import angular_error_deg
 from runtime.pipeline import ScheduleState, parse_schedule
 
-RATE_SCHEDULES = ("all", "every:2", "every:3", "rr:3", "rr:2", "uncertain:3", "uncertain:2", "follow:2", "follow:1")
+RATE_SCHEDULES = ("all", "every:2", "every:3", "every:4", "rr:3", "rr:2", "uncertain:3", "uncertain:2", "follow:2",
+                  "follow:1")
 FPS_SCHEDULES = ("all", "every:2", "every:3", "rr:2", "uncertain:2", "follow:1", "follow:0")
 
 

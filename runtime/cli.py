@@ -33,7 +33,7 @@ from runtime.errors import (
     sigterm_as_interrupt,
 )
 from runtime.hoe.session import DEVICES
-from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS
+from runtime.hoe.temporal_filters import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL, TEMPORAL_FILTERS
 
 MAX_IMAGE_PIXELS = 1 << 27  # 134 megapixels: larger images (or headers claiming them) are refused by OpenCV
 
@@ -98,10 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "2 gave 33.2 against 30.6 FPS for 3 persons on 2 AMX cores, bench/README.md)")
     p.add_argument("--max-crops", type=int, metavar="N",
                    help="HOE budget: at most N persons estimated per frame, round-robin (default: all)")
-    p.add_argument("--hoe-schedule", default="all", metavar="S",
-                   help="which persons get HOE on a frame: all (default), every:K, rr:N, uncertain:N or "
-                        "follow:N (the followed person every frame, N others round-robin); the rest are "
-                        "predicted by their filter (bench/README.md, section HOE rate)")
+    p.add_argument("--hoe-schedule", default=DEFAULT_HOE_SCHEDULE, metavar="S",
+                   help=f"which persons get HOE on a frame (default {DEFAULT_HOE_SCHEDULE}: each person on every "
+                        "3rd frame, within 1 deg of every frame on the temporal benchmark); all (every person, "
+                        "every frame), every:K, rr:N, uncertain:N or follow:N (the followed person every frame, "
+                        "N others round-robin); the rest are predicted by their filter (bench/README.md, section "
+                        "HOE rate)")
     p.add_argument("--target-fps", type=float, metavar="N",
                    help="frame budget: the detector's rate, the persons with HOE a frame (follow target "
                         "first, others round-robin) and, when one crop a frame does not fit, HOE on every E-th "

@@ -54,7 +54,13 @@ from runtime.detect.yolox import load_detector
 from runtime.errors import HoeError
 from runtime.hoe.crop import cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
-from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS, HeadingSmoother, make_smoother
+from runtime.hoe.temporal_filters import (
+    DEFAULT_HOE_SCHEDULE,
+    DEFAULT_TEMPORAL,
+    TEMPORAL_FILTERS,
+    HeadingSmoother,
+    make_smoother,
+)
 from runtime.robot.frame import RobotFrame
 from runtime.timing import StageTimer
 from runtime.track.tracker import Tracker, TrackerConfig
@@ -74,8 +80,9 @@ class PipelineConfig:
     nms_thr: float = 0.45  # detector NMS IoU
     max_crops: int | None = None  # HOE budget: crops per frame (round-robin across tracks); None = all
     # which persons get HOE on a frame (parse_schedule: all, every:K, rr:N, uncertain:N, follow:N); the others
-    # are predicted by their filter. Rate against MAE and FPS: bench/README.md, section HOE rate
-    hoe_schedule: str = "all"
+    # are predicted by their filter. Default every:3, the fastest within 1 deg of every frame ("all") with the
+    # default filter: bench/README.md, section HOE rate
+    hoe_schedule: str = DEFAULT_HOE_SCHEDULE
     # frame budget (FrameBudget below): detector rate and crops a frame chosen from measured stage times,
     # follow target first; replaces detect_every and hoe_schedule; None = off
     target_fps: float | None = None
@@ -150,7 +157,7 @@ class HoeSchedule(Protocol):
 
 
 class EveryFrame:
-    """Every person on every frame (the default)."""
+    """Every person on every frame (``all``)."""
 
     def choose(self, track_ids, state):
         return list(track_ids)
@@ -204,6 +211,15 @@ class FollowFirst:
         others = [i for i in track_ids if i != target]
         chosen = choose_round_robin(others, state.last_estimated, self.n + (1 if target is None else 0))
         return sorted(chosen + ([] if target is None else [target]))
+
+
+class OthersFirst:
+    """One person other than the followed one, round-robin (the followed person when it is alone): the frame
+    budget's turn for the others when only one crop fits (``FrameBudget.schedule_for``)."""
+
+    def choose(self, track_ids, state):
+        others = [i for i in track_ids if i != state.target_id]
+        return choose_round_robin(others or list(track_ids), state.last_estimated, 1)
 
 
 SCHEDULES = ("all", "every:K", "rr:N", "uncertain:N", "follow:N")
@@ -260,13 +276,15 @@ class FrameBudget:
     C / E <= R(K), i.e. E = ceil(C / R(K)), at most ``max_hoe_every`` (also when R(K) <= 0): the followed
     person's HOE then runs on every E-th frame and its filter predicts the frames between (what that costs in
     heading MAE: bench/README.md, section HOE rate). The persons get HOE by ``runtime.pipeline.FollowFirst(N -
-    1)``: the followed person on every HOE frame, the others round-robin. Until a stage has been measured the
+    1)``: the followed person on every HOE frame, the others round-robin; when only one crop fits (N = 1), every
+    ``others_every``-th HOE frame (3rd) goes to the others instead (``OthersFirst``, round-robin), so they are
+    not starved: the followed person then gets 2 of 3 HOE frames. Until a stage has been measured the
     plan is K = 1 and every person, so the first frames measure everything. Each frame's decision is in its JSON
     line (``FrameResult.ran``: whether the detector ran, how many crops, the plan's K, N and E).
     """
 
     def __init__(self, target_fps: float, max_detect_every: int = 4, smoothing: float = 0.2,
-                 max_hoe_every: int = 3):
+                 max_hoe_every: int = 3, others_every: int = 3):
         if not (target_fps > 0 and math.isfinite(target_fps)):
             raise ValueError(f"target_fps must be a positive number, got {target_fps}")
         if max_detect_every < 1 or max_hoe_every < 1:
@@ -275,6 +293,8 @@ class FrameBudget:
         self.budget_ms = 1000.0 / float(target_fps)
         self.max_detect_every = int(max_detect_every)
         self.max_hoe_every = int(max_hoe_every)
+        self.others_every = int(others_every)
+        self._single_crop_frames = 0  # HOE frames planned with one crop (every others_every-th: the others' turn)
         self.smoothing = float(smoothing)
         self.detect_ms: float | None = None
         self.crop_ms: float | None = None
@@ -311,6 +331,15 @@ class FrameBudget:
         run = self._since_detect is None or self._since_detect + 1 >= plan.detect_every
         self._since_detect = 0 if run else self._since_detect + 1
         return run
+
+    def schedule_for(self, plan: BudgetPlan) -> HoeSchedule:
+        """Who gets this HOE frame's crops under ``plan`` (call once per frame that runs HOE; see the class
+        docstring): ``FollowFirst(N - 1)``, and when N = 1 every ``others_every``-th such frame ``OthersFirst``."""
+        if plan.crops == 1 and self.others_every > 1:
+            self._single_crop_frames += 1
+            if self._single_crop_frames % self.others_every == 0:
+                return OthersFirst()
+        return FollowFirst(max((plan.crops or 1) - 1, 0))
 
     def hoe_now(self, plan: BudgetPlan) -> bool:
         """Whether HOE runs on this frame under ``plan`` (E frames since it last ran, or never)."""
@@ -410,9 +439,11 @@ class Pipeline:
             ids = [t.id for t in tracks]
             state = ScheduleState(self.frames, self._last_estimated, {
                 i: (self._smoothers[i].std_deg if i in self._smoothers else None) for i in ids}, self._target_id)
-            schedule = self.schedule if plan is None or plan.crops is None else FollowFirst(plan.crops - 1)
+            run_hoe = plan is None or self.budget.hoe_now(plan)
+            schedule = self.schedule if plan is None or plan.crops is None or not run_hoe else \
+                self.budget.schedule_for(plan)
             chosen = set(choose_round_robin(sorted(schedule.choose(ids, state)), self._last_estimated,
-                                            c.max_crops)) if plan is None or self.budget.hoe_now(plan) else set()
+                                            c.max_crops)) if run_hoe else set()
             to_crop = [t for t in tracks if t.id in chosen]
             batch = self.estimator.crop(frame.image, np.array([t.box for t in to_crop], np.float32).reshape(-1, 4))
         estimates: dict[int, Estimate | None] = {}  # None: the model's output for this crop was not usable

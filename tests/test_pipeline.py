@@ -56,9 +56,11 @@ def boxes_file(tmp_path, per_frame: dict[int, list]) -> ExternalBoxes:
 
 
 def cfg(**kw) -> PipelineConfig:
-    """Tracks confirmed at their first detection, so these tests count frames simply; the default (a second
-    detection first) has its own test, test_default_birth_rule_reports_from_the_second_detection."""
-    return PipelineConfig(shared_pool=False, **{"min_hits": 1, **kw})
+    """Tracks confirmed at their first detection and HOE for every person on every frame, so these tests count
+    frames simply; the defaults (a second detection first; each person on every 3rd frame) have their own
+    tests, test_default_birth_rule_reports_from_the_second_detection and
+    test_default_schedule_estimates_each_person_every_third_frame."""
+    return PipelineConfig(shared_pool=False, **{"min_hits": 1, "hoe_schedule": "all", **kw})
 
 
 class CountingSession:
@@ -392,6 +394,23 @@ def test_budget_hoe_cadence_by_hand():
     assert (b10.plan(5).detect_every, b10.plan(5).crops, b10.plan(5).hoe_every) == (1, 2, 1)
     with pytest.raises(ValueError, match="max_hoe_every"):
         FrameBudget(25.0, max_hoe_every=0)
+
+
+def test_budget_gives_the_others_every_third_single_crop():
+    """One crop a HOE frame (N = 1): the followed person (id 2) on two HOE frames of three, the others (1, 3)
+    round-robin on every third; alone, the followed person gets all of them."""
+    b = FrameBudget(25.0, smoothing=1.0)
+    b.observe(16.0, 57.0, 1, 4.0)
+    plan = b.plan(3)
+    last: dict[int, int] = {}
+    picks = []
+    for k in range(9):
+        chosen = b.schedule_for(plan).choose([1, 2, 3], ScheduleState(k, last, {}, target_id=2))
+        picks.append(chosen)
+        last.update({i: k for i in chosen})
+    assert picks == [[2], [2], [1], [2], [2], [3], [2], [2], [1]]
+    alone = [b.schedule_for(plan).choose([2], ScheduleState(9 + j, last, {}, target_id=2)) for j in range(3)]
+    assert alone == [[2], [2], [2]]  # the third is the others' turn: there are none
 
 
 def test_budget_keeps_the_frame_time_on_a_stage_time_model():

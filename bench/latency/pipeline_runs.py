@@ -57,20 +57,23 @@ class StandInPersons:
         self.detector.warmup(frame_hw, runs)
 
 
-FAITHFUL_ARGMAX = 0.99  # a fast file is faithful when the argmax stays within one bin on >= 99 % of crops
+FAITHFUL_PROB = 0.005  # a fast file is faithful when no class probability moves by more than this
 
 
 def fastest_faithful(hoe: dict) -> str | None:
     """The variant ``--device auto`` should pick on this host, from this run: the fastest at batch 1 (median) among
-    the CPU variants without heatmaps whose drift against PyTorch keeps the argmax within one bin on at least
-    ``FAITHFUL_ARGMAX`` of the crops at batch 1 and 3 (on this CPU: a full-range int8 file that saturates in
-    int16 without VNNI fails here; docs/cpu_paths.md). None when no variant was timed."""
+    the CPU variants without heatmaps whose largest probability change against PyTorch stays within
+    ``FAITHFUL_PROB`` at batch 1 and 3. The bench's models are random-init, whose 72 probabilities are nearly
+    flat, so the argmax flips on any change and measures nothing; a probability change does: on this AVX2 host
+    the full-range int8 files move probabilities by 0.009-0.018 (int16 saturation without VNNI,
+    docs/cpu_paths.md), the 7-bit and uint8-weight ones by 0.0004-0.0012, fp32 by 0; on a trained model the same
+    split shows as argmax agreement (bench/README.md, Fidelity). None when no variant was timed."""
     ok = []
     for k, e in hoe.items():
         if "@" in k or e["heatmaps"] or e["device"] != "cpu" or e["backend"] == "torch":
             continue
         drifts = [e.get("drift"), (hoe.get(f"{k}@b3") or {}).get("drift")]
-        if all(d is not None and d["argmax_within_1_bin"] >= FAITHFUL_ARGMAX for d in drifts):
+        if all(d is not None and d["max_abs_prob"] <= FAITHFUL_PROB for d in drifts):
             ok.append(k)
     return min(ok, key=lambda k: hoe[k]["median_ms"]) if ok else None
 
@@ -88,7 +91,8 @@ def fast_specs(hoe: dict, variants_by_name: dict, files, det_model, video, slot_
                 frame_hw=list(frame_hw), mode="every-frame", detect_every=1, prefetch=False, static_batches=None,
                 detect_ahead=False, threads=None, variant=name, hoe_backend=v.backend,
                 hoe_precision=v.precision if v.backend == "openvino" else None, model=str(files[v.file]),
-                detector_backend="onnxruntime", detector_precision=None)
+                # the detector on the HOE's engine: two engines' thread pools on 2 cores fight (ortdet-3p)
+                detector_backend=v.backend, detector_precision=v.precision if v.backend == "openvino" else None)
     runs = [("fast-1p", spec, 1), ("fast-3p", spec, 3), ("fast-all", spec, "all"),
             ("fast-budget25-all", dict(spec, mode="budget", target_fps=25.0, follow=True), "all"),
             ("fast-budget15-3p", dict(spec, mode="budget", target_fps=15.0, follow=True), 3)]
@@ -297,7 +301,8 @@ def pipeline_worker(spec: dict) -> dict:
                            threads=spec.get("threads"))
     estimator = HoeEstimator(spec["model"], session=session, warn_untrained=False)
     config = PipelineConfig(max_crops=spec.get("max_crops"), fps=10.0, detect_every=spec["detect_every"],
-                            detect_ahead=spec.get("detect_ahead", False), target_fps=spec.get("target_fps"))
+                            detect_ahead=spec.get("detect_ahead", False), target_fps=spec.get("target_fps"),
+                            hoe_schedule="all")  # "every-frame" and "round-robin" runs: HOE on every frame
     pipe = Pipeline(estimator, source, config=config, robot=follow_stage(spec["frame_hw"]) if spec.get("follow")
                     else None)
     pipe.warmup(tuple(spec["frame_hw"]), runs=3)  # compiles the person counts 1..3 (OpenVINO) as hoe-infer does

@@ -393,19 +393,19 @@ def test_person_heights_at_input_sizes_hand_computed(tmp_path):
 
 
 def test_fastest_faithful_skips_a_fast_file_that_drifts():
-    """By hand: int8 is fastest but keeps the argmax within a bin on only 75 % of crops (the AVX2 int16
-    saturation); 7-bit is next and faithful at batch 1 and 3; fp32 is slower; torch and heatmap variants never
-    count; a variant without its batch-3 drift is not known to be faithful."""
-    def e(ms, argmax, backend="onnxruntime", heatmaps=False):
+    """By hand: int8 is fastest but moves a probability by 0.012 (the AVX2 int16 saturation); 7-bit is next
+    and within 0.005 at batch 1 and 3; fp32 is slower; torch and heatmap variants never count; a variant
+    without its batch-3 drift is not known to be faithful."""
+    def e(ms, prob, backend="onnxruntime", heatmaps=False):
         return {"median_ms": ms, "backend": backend, "device": "cpu", "heatmaps": heatmaps,
-                "drift": None if argmax is None else {"argmax_within_1_bin": argmax}}
+                "drift": None if prob is None else {"max_abs_prob": prob, "argmax_within_1_bin": 0.5}}
     hoe = {"torch_fp32": e(120.0, None, backend="torch"),
-           "ort_int8_dyn": e(55.0, 0.75), "ort_int8_dyn@b3": e(150.0, 0.74),
-           "ort_int8_dyn_rr": e(57.0, 1.0), "ort_int8_dyn_rr@b3": e(160.0, 0.995),
-           "ort_int8_dyn_kp": e(40.0, 1.0, heatmaps=True), "ort_int8_dyn_kp@b3": e(100.0, 1.0, heatmaps=True),
-           "ort_fp32": e(90.0, 1.0), "ort_fp32@b3": e(250.0, 1.0),
-           "ort_fp16": e(50.0, 1.0)}  # no batch-3 entry
+           "ort_int8_dyn": e(55.0, 0.012), "ort_int8_dyn@b3": e(150.0, 0.012),
+           "ort_int8_dyn_rr": e(57.0, 0.0012), "ort_int8_dyn_rr@b3": e(160.0, 0.004),
+           "ort_int8_dyn_kp": e(40.0, 0.0, heatmaps=True), "ort_int8_dyn_kp@b3": e(100.0, 0.0, heatmaps=True),
+           "ort_fp32": e(90.0, 0.0), "ort_fp32@b3": e(250.0, 0.0),
+           "ort_fp16": e(50.0, 0.0)}  # no batch-3 entry
     assert fastest_faithful(hoe) == "ort_int8_dyn_rr"
-    hoe["ort_int8_dyn_rr@b3"]["drift"]["argmax_within_1_bin"] = 0.98
+    hoe["ort_int8_dyn_rr@b3"]["drift"]["max_abs_prob"] = 0.006
     assert fastest_faithful(hoe) == "ort_fp32"
     assert fastest_faithful({"torch_fp32": e(1.0, None, backend="torch")}) is None
