@@ -7,7 +7,8 @@ track. Details: docs/onnx_contract.md, docs/preprocessing_and_angles.md, docs/ru
 
 Exports to the other wings: the engine seam (``Session``, ``make_session``, ``DEVICES``: the detectors run
 on it too), the contract's ``ORIENTATION`` / ``is_part_hoe`` (a detector refuses a HOE file) and the crop's
-``EDGE_MARGIN_PX`` (the robot frame uses the same edge rule).
+``EDGE_MARGIN_PX`` (the robot frame uses the same edge rule); the default filter and HOE cadence
+(``DEFAULT_TEMPORAL``, ``DEFAULT_HOE_SCHEDULE``: the live node's parameters default to them).
 """
 
 
@@ -16,6 +17,8 @@ on it too), the contract's ``ORIENTATION`` / ``is_part_hoe`` (a detector refuses
 from runtime import lazy_exports  # noqa: E402
 
 __getattr__, __all__ = lazy_exports(__name__, {
+    "DEFAULT_HOE_SCHEDULE": "runtime.hoe.temporal_filters",
+    "DEFAULT_TEMPORAL": "runtime.hoe.temporal_filters",
     "DEVICES": "runtime.hoe.session",
     "EDGE_MARGIN_PX": "runtime.hoe.crop",
     "ORIENTATION": "runtime.hoe.contract",

@@ -67,14 +67,13 @@ SPEED = {
             "ms": {("qdq", "openvino"): 13.9, ("fp32", "openvino"): 17.3, ("qdq", "openvino-f32"): 18.7,
                    ("int8", "cpu"): 25.8, ("fp32", "openvino-f32"): 27.8, ("qdq", "cpu"): 30.7,
                    ("fp32", "cpu"): 48.6}},
-    "avx2": {"source": "AMD EPYC (Zen 3, AVX2+FMA, no AVX-512/VNNI/AMX), 2 cores, idle, as issue 21 measured it; "
-                       "onnxruntime static int8 placed by its ratio in a loaded run (bench/README.md, 'AVX2 host')",
-             "eager_ms": 121.6,
-             "ms": {("int8", "cpu"): 58.7, ("fp32", "openvino-f32"): 73.4, ("fp32", "cpu"): 90.7,
-                    ("qdq", "cpu"): 103.3, ("qdq", "openvino-f32"): 111.7}},  # qdq on cpu: its ratio to ort fp32
-    # in this session's loaded run (1657 / 1454 ms), times 90.7
+    "avx2": {"source": "AMD EPYC (Zen 3, AVX2+FMA, no AVX-512/VNNI/AMX), 2 cores, idle run of 2026-12-20 18:09 UTC "
+                       "(bench/README.md, 'AVX2 host'); int8 = the 7-bit file, the faithful one on AVX2",
+             "eager_ms": 129.0,
+             "ms": {("int8", "cpu"): 70.8, ("fp32", "openvino-f32"): 98.3, ("fp32", "cpu"): 100.8,
+                    ("qdq", "openvino-f32"): 109.9, ("qdq", "cpu"): 114.9}},
 }
-# Not measured here: the expected order, fastest first, and why (docs/cpu_paths.md)
+
 EXPECTED = {
     # VNNI/AVX-512: onnxruntime's and OpenVINO's int8 kernels both use vpdpbusd; OpenVINO's graph fusions won on AMX
     "vnni": (("qdq", "openvino"), ("qdq", "openvino-f32"), ("int8", "cpu"), ("fp32", "openvino"),

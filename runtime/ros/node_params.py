@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 
 from runtime.errors import HoeError
-from runtime.hoe import DEVICES
+from runtime.hoe import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL, DEVICES
 
 # name: (default, description). The type is the default's (bool, int, float, str, list of float).
 PARAMETERS: dict[str, tuple[object, str]] = {
@@ -41,6 +41,11 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     "max_crops": (0, "HOE budget: at most N persons estimated per frame, round-robin (0 = all)"),
     "fps": (15.0, "the camera's frame rate: the heading filters' time step is 1 / fps"),
     "gate_window": (5, "the confidence gate keeps the best of the last N estimates"),
+    "temporal": (DEFAULT_TEMPORAL, "heading filter: grid, kalman, delayed or paper (hoe-infer --temporal)"),
+    "hoe_schedule": (DEFAULT_HOE_SCHEDULE, "which persons get HOE on a frame: all, every:K, rr:N, uncertain:N, "
+                                           "follow:N (hoe-infer --hoe-schedule)"),
+    "target_fps": (0.0, "frame budget: detector rate and HOE crops chosen to keep this frame rate (0 = off; "
+                        "hoe-infer --target-fps)"),
     "kalman_meas_std_deg": (10.0, "heading measurement noise at confidence 1, degrees"),
     "kalman_accel_std_deg": (200.0, "how fast a person may turn: white angular acceleration, deg/s^2"),
     "kalman_gate_chi2": (0.0, "damp single-frame front/back flips at this chi-square (e.g. 3.84; 0 = off)"),
@@ -180,9 +185,11 @@ def read_parameters(node) -> NodeSettings:
                                 low_score_thr=min(0.1, v["score_thr"]), fps=v["fps"], threads=v["threads"] or None,
                                 gate_window=v["gate_window"], kalman_meas_std_deg=v["kalman_meas_std_deg"],
                                 kalman_accel_std_deg=v["kalman_accel_std_deg"],
-                                kalman_gate_chi2=v["kalman_gate_chi2"] or None)
+                                kalman_gate_chi2=v["kalman_gate_chi2"] or None, temporal=v["temporal"],
+                                hoe_schedule=v["hoe_schedule"], target_fps=v["target_fps"] or None)
     except HoeError as e:
-        raise HoeError(f"parameter refused: {param_message(str(e))}") from None
+        text = param_message(str(e)).replace("HOE schedule", "hoe_schedule")
+        raise HoeError(f"parameter refused: {text}") from None
     if v["threads"] < 0 or v["max_crops"] < 0:
         raise HoeError("parameters threads and max_crops take 0 (all / one per core) or a positive number")
     people = v["detector"] or None

@@ -116,6 +116,9 @@ def test_boxes_from_a_topic_are_matched_by_stamp():
     ({"model": ""}, "parameter model is required"),
     ({"boxes_file": ""}, "exactly one person source"),
     ({"detector": "yolox.onnx"}, "exactly one person source"),
+    ({"temporal": "median"}, "temporal must be one of"),
+    ({"hoe_schedule": "every:0"}, "hoe_schedule 'every:0' is not one of"),
+    ({"target_fps": -5.0}, "target_fps must be a positive number"),
 ])
 def test_a_wrong_parameter_value_is_refused_naming_it(tmp_path, params, named):
     base = {"model": "m.onnx", "boxes_file": str(write_boxes(tmp_path))}
@@ -148,6 +151,11 @@ def test_parameters_build_the_pipeline_config_hoe_infer_would(tmp_path):
     assert c.max_crops is None and c.threads is None and c.kalman_gate_chi2 is None  # 0 = hoe-infer's "not given"
     assert c.score_thr == 0.05 and c.low_score_thr == 0.05  # hoe-infer: low = min(0.1, score_thr)
     assert not s.mount_given and robot_stage(s, None) is None
+    # hoe-infer's defaults: the grid filter, every person on every 3rd frame, no frame budget
+    assert (c.temporal, c.hoe_schedule, c.target_fps) == ("grid", "every:3", None)
+    s2 = read_parameters(StaticParameters({"model": "m.onnx", "boxes_file": str(write_boxes(tmp_path)),
+                                           "temporal": "paper", "hoe_schedule": "all", "target_fps": 25.0}))
+    assert (s2.config.temporal, s2.config.hoe_schedule, s2.config.target_fps) == ("paper", "all", 25.0)
 
 
 def write_boxes(tmp_path):
