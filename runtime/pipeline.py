@@ -252,7 +252,8 @@ def parse_schedule(text: str) -> HoeSchedule:
 class BudgetPlan:
     detect_every: int  # K: the detector on every K-th frame
     crops: int | None  # N: persons with HOE on a frame that has HOE (None: every person)
-    hoe_every: int = 1  # E: HOE on every E-th frame (the others only predict); > 1 only when one crop does not fit
+    hoe_every: float = 1.0  # E: HOE on one frame in E on average (the others only predict); > 1 when one crop
+    # a frame does not fit
 
 
 class FrameBudget:
@@ -272,9 +273,10 @@ class FrameBudget:
 
         N(K) = floor(R(K) / C),  K = min{K : N(K) >= 1},  N = min(N(K), persons),  E = 1;
 
-    when no K lets a crop fit on every frame: K = max_detect_every, N = 1 and E = the smallest whole number with
-    C / E <= R(K), i.e. E = ceil(C / R(K)), at most ``max_hoe_every`` (also when R(K) <= 0): the followed
-    person's HOE then runs on every E-th frame and its filter predicts the frames between (what that costs in
+    when no K lets a crop fit on every frame: K = max_detect_every, N = 1 and E = C / R(K), at least 1 and at most
+    ``max_hoe_every`` (also when R(K) <= 0): HOE then runs on one frame in E on average, each frame adding 1 / E
+    to a credit that a HOE frame spends (so E = 2.5 runs frames 0, 3, 5, 8, 10, ...: the budget used exactly,
+    not rounded up to a whole cadence), and the filters predict the frames between (what that costs in
     heading MAE: bench/README.md, section HOE rate). The persons get HOE by ``runtime.pipeline.FollowFirst(N -
     1)``: the followed person on every HOE frame, the others round-robin; when only one crop fits (N = 1), every
     ``others_every``-th HOE frame (3rd) goes to the others instead (``OthersFirst``, round-robin), so they are
@@ -300,7 +302,7 @@ class FrameBudget:
         self.crop_ms: float | None = None
         self.other_ms: float | None = None
         self._since_detect: int | None = None  # frames since the detector last ran (None: never)
-        self._since_hoe: int | None = None  # frames since HOE last ran (None: never)
+        self._hoe_credit = 1.0  # HOE runs when this reaches 1 (1 / E added each frame; the first frame runs)
 
     def _ewma(self, old: float | None, new: float) -> float:
         return new if old is None else (1.0 - self.smoothing) * old + self.smoothing * new
@@ -323,8 +325,8 @@ class FrameBudget:
             n = math.floor(room / self.crop_ms) if self.crop_ms > 0 else persons
             if n >= 1:
                 return BudgetPlan(k, max(1, min(n, max(persons, 1))))
-        every = math.ceil(self.crop_ms / room) if room > 0 else self.max_hoe_every
-        return BudgetPlan(self.max_detect_every, 1, min(max(every, 1), self.max_hoe_every))
+        every = self.crop_ms / room if room > 0 else float(self.max_hoe_every)
+        return BudgetPlan(self.max_detect_every, 1, min(max(every, 1.0), float(self.max_hoe_every)))
 
     def detect_now(self, plan: BudgetPlan) -> bool:
         """Whether the detector runs on this frame under ``plan`` (K frames since it last ran, or never)."""
@@ -342,9 +344,10 @@ class FrameBudget:
         return FollowFirst(max((plan.crops or 1) - 1, 0))
 
     def hoe_now(self, plan: BudgetPlan) -> bool:
-        """Whether HOE runs on this frame under ``plan`` (E frames since it last ran, or never)."""
-        run = self._since_hoe is None or self._since_hoe + 1 >= plan.hoe_every
-        self._since_hoe = 0 if run else self._since_hoe + 1
+        """Whether HOE runs on this frame under ``plan`` (the credit of the class docstring)."""
+        run = self._hoe_credit >= 1.0 - 1e-9
+        # below 1 + 1 / E always, so HOE at most once a frame and no backlog after a cadence change
+        self._hoe_credit = (self._hoe_credit - 1.0 if run else self._hoe_credit) + 1.0 / plan.hoe_every
         return run
 
 
@@ -483,7 +486,7 @@ class Pipeline:
             self.budget.observe(d_ms if run_detector else None, h_ms, len(estimates),
                                 total_ms - d_ms - h_ms + between)
             result.ran = {"detect": bool(run_detector), "crops": len(estimates), "detect_every": plan.detect_every,
-                          "crop_budget": plan.crops, "hoe_every": plan.hoe_every}
+                          "crop_budget": plan.crops, "hoe_every": round(plan.hoe_every, 2)}
             self._process_end = time.perf_counter()
         return result
 

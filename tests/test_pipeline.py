@@ -392,15 +392,16 @@ def test_budget_plan_by_hand():
 def test_budget_hoe_cadence_by_hand():
     """AVX2-like stage times: detector 16 ms, 57 ms a crop, 4 ms the rest; 25 FPS (40 ms). By hand: K = 1 leaves
     40 - 16 - 4 = 20 ms, K = 4 leaves 40 - 4 - 4 = 32 ms: no crop fits on every frame, so K = 4, N = 1 and
-    E = ceil(57 / 32) = 2 (a frame 4 + 4 + 57 / 2 = 36.5 ms on average). At 10 FPS (100 ms) one crop fits at
-    K = 1: 100 - 16 - 4 = 80 ms, N = 1, E = 1; with crops of 57 ms two do not fit (114 > 80) until K = 4:
-    100 - 4 - 4 = 92 ms, still one. With 30 ms crops at 10 FPS: K = 1, N = floor(80 / 30) = 2."""
+    E = 57 / 32 = 1.78125 (a frame 4 + 4 + 57 / E = 40 ms on average). The credit (1 / E = 0.5614 a frame,
+    first frame runs) by hand: 1 -> run, 0.561, 1.123 -> run, 0.684, 1.246 -> run, 0.807, 1.368 -> run, 0.930,
+    1.491 -> run, 1.053 -> run: 6 HOE frames in 10 = 0.6, near 1 / E = 0.56. At 10 FPS (100 ms) one crop fits
+    at K = 1: 100 - 16 - 4 = 80 ms, N = 1, E = 1; with 30 ms crops, N = floor(80 / 30) = 2."""
     b = FrameBudget(25.0, smoothing=1.0)
     b.observe(16.0, 57.0, 1, 4.0)
     p = b.plan(5)
-    assert (p.detect_every, p.crops, p.hoe_every) == (4, 1, 2)
-    ran = [b.hoe_now(p) for _ in range(6)]
-    assert ran == [True, False, True, False, True, False]
+    assert (p.detect_every, p.crops) == (4, 1) and p.hoe_every == pytest.approx(57.0 / 32.0)
+    ran = [b.hoe_now(p) for _ in range(10)]
+    assert ran == [True, False, True, False, True, False, True, False, True, True]
     assert [b.detect_now(p) for _ in range(8)] == [True, False, False, False, True, False, False, False]
     b10 = FrameBudget(10.0, smoothing=1.0)
     b10.observe(16.0, 57.0, 1, 4.0)
@@ -455,10 +456,10 @@ def test_budget_in_the_pipeline_says_what_ran(hoe_model_tiny, tmp_path):
     ran = [r.to_json()["ran"] for r in results]
     assert ran[0]["detect"] and ran[0]["crops"] == 3  # first frame: everything, measured
     # 0.1 ms a frame fits nothing: the detector every 4th frame, one crop (the followed, else round-robin) on
-    # every 3rd frame (max_hoe_every), the others predicted
-    assert [r["crops"] for r in ran[1:]] == [0, 0, 1, 0, 0, 1, 0, 0]
+    # on one frame in 3 (max_hoe_every; frame 0's plan left a full credit, so frame 1 runs), the others predicted
+    assert [r["crops"] for r in ran[1:]] == [1, 0, 0, 1, 0, 0, 1, 0]
     assert [r["detect"] for r in ran[1:]] == [False, False, False, True, False, False, False, True]
     assert all(r["hoe_every"] == 3 for r in ran[1:])
-    assert all(p.smoothed_deg is not None for p in results[2].persons)  # no HOE on that frame: predicted
+    assert all(p.smoothed_deg is not None for p in results[3].persons)  # no HOE on that frame: predicted
     with pytest.raises(HoeError, match="target_fps"):
         PipelineConfig(target_fps=0)
