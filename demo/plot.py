@@ -100,10 +100,17 @@ def _heading_segment(img, ax: Axes, ta: float, va: float, tb: float, vb: float, 
              cv2.LINE_8)
 
 
+MAX_GAP = 3  # frames: values this close are joined by a line (the default HOE cadence is every 3rd frame)
+
+
 def _polyline(img, ax: Axes, points: list[tuple[int, float, float]], colour, thickness: int, heading: bool):
-    """Lines between consecutive frames that both have a value (points: (frame, t, value))."""
+    """A dot at every value and a line between values at most MAX_GAP frames apart (points: (frame, t, value)),
+    so a series with a value on every 3rd frame only (the raw estimate under the default cadence) is drawn."""
+    for _, t, v in points:
+        cv2.circle(img, (ax.x(t), ax.y_heading(v) if heading else ax.y_conf(v)), max(thickness, 2), colour, -1,
+                   cv2.LINE_8)
     for (fa, ta, va), (fb, tb, vb) in zip(points, points[1:]):
-        if fb != fa + 1:
+        if fb - fa > MAX_GAP:
             continue
         if heading:
             _heading_segment(img, ax, ta, va, tb, vb, colour, thickness)

@@ -506,6 +506,10 @@ class Pipeline:
                          cut_by_edge=cut, flags=flags)
         if est is None:
             p.smoothed_deg = smoother.coast()
+            # the gate's pick among its window (older than this frame; gated_age says how old): on the frames a
+            # schedule gives no HOE the robot stage still has a gated heading, "heading_stale" only when the
+            # window holds none
+            p.gated_deg = smoother.gate.pick_deg
             if ran:  # the model ran on this crop but gave no usable output (NaN, inf)
                 flags.append("invalid_estimate")
             flags += ["no_estimate_this_frame", "coasting"]

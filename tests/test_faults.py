@@ -209,7 +209,8 @@ class TwoPersons:
 
 
 def test_nan_outputs_become_flagged_nulls_and_the_track_survives(tmp_path):
-    pipe = Pipeline(nan_model(tmp_path / "nan.onnx"), TwoPersons(), config=PipelineConfig(shared_pool=False))
+    pipe = Pipeline(nan_model(tmp_path / "nan.onnx"), TwoPersons(),
+                    config=PipelineConfig(shared_pool=False, hoe_schedule="all"))  # HOE on every frame
     img = np.zeros((240, 320, 3), np.uint8)
     img[:, :130] = 230  # bright left half, dark right half
     results = [pipe.process(Frame(image=img, index=i, time_s=i / 10)) for i in range(7)]

@@ -24,7 +24,8 @@ from runtime.types import Detections, Frame
 from conftest import REPO
 from tiny_models import brightness_model
 
-PAPER = {"temporal": "paper"} if "temporal" in PipelineConfig.__dataclass_fields__ else {}
+# the paper's rule, fed on every frame (the gate's window counts HOE frames; the default cadence is every:3)
+PAPER = {"temporal": "paper", "hoe_schedule": "all"}
 
 # (bin, confidence) the fake model answers, one per HOE call (one person, so one call per estimated frame)
 SCRIPT = [(2, 0.50), (4, 0.90), (6, 0.20), (8, 0.60), (10, 0.95), (12, 0.10), (14, 0.85), (16, 0.25),
@@ -110,7 +111,7 @@ def test_cli_min_confidence_estimate_is_never_the_gated_angle(tmp_path):
     out = tmp_path / "o.jsonl"
     argv = ["--images", str(images), "--fps", "10", "--boxes", str(boxes), "--model",
             str(brightness_model(tmp_path / "m.onnx")), "--min-confidence", "0.5", "--output-json", str(out),
-            "--quiet"]
+            "--quiet", "--hoe-schedule", "all"]
     from runtime.cli import build_parser
 
     if "--temporal" in build_parser()._option_string_actions:

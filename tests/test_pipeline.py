@@ -189,10 +189,14 @@ def test_round_robin_budget_one_with_three_persons(hoe_model_tiny, tmp_path):
                 assert p.deg is not None and p.confidence is not None and p.gated_deg is not None
                 assert "no_estimate_this_frame" not in p.flags
             else:
-                assert p.deg is None and p.deg_continuous is None and p.confidence is None and p.gated_deg is None
+                assert p.deg is None and p.deg_continuous is None and p.confidence is None
                 assert "no_estimate_this_frame" in p.flags and "coasting" in p.flags
                 first_estimate_frame = p.id - 1
                 assert (p.smoothed_deg is None) == (i < first_estimate_frame)
+                # the gate's pick among its 5-frame window (an estimate every 3rd frame: always one there), older
+                # than this frame
+                assert (p.gated_deg is None) == (i < first_estimate_frame)
+                assert p.gated_deg is None or p.gated_age >= 1
             assert p.smoothed_deg is None or 0.0 <= p.smoothed_deg < 360.0
 
 

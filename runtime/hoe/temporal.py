@@ -54,6 +54,7 @@ class ConfidenceGate:
         self.pick_seq: int | None = None  # sequence number of the last pick (increases with each frame)
         self.pick_age: int | None = None  # frames since the picked estimate (0 = this frame)
         self.pick_conf: float | None = None  # the picked estimate's confidence
+        self.pick_deg: float | None = None  # the picked estimate's angle (on frames without an estimate too)
 
     def update(self, deg: float, conf: float) -> tuple[float, float] | None:
         """Add this frame's estimate; return (deg, conf) of the most confident usable one in the window."""
@@ -69,7 +70,7 @@ class ConfidenceGate:
 
     def reset(self) -> None:
         self._buf.clear()
-        self.pick_seq = self.pick_age = self.pick_conf = None
+        self.pick_seq = self.pick_age = self.pick_conf = self.pick_deg = None
 
     def _pick(self) -> tuple[float, float] | None:
         best = None
@@ -77,10 +78,11 @@ class ConfidenceGate:
             if item is not None and item[2] >= self.min_confidence and (best is None or item[2] >= best[2]):
                 best = item
         if best is None:
-            self.pick_seq = self.pick_age = self.pick_conf = None
+            self.pick_seq = self.pick_age = self.pick_conf = self.pick_deg = None
             return None
         self.pick_seq = best[0]
         self.pick_conf = best[2]
+        self.pick_deg = best[1]
         self.pick_age = self._seq - 1 - best[0]
         return best[1], best[2]
 
