@@ -37,6 +37,7 @@ PERIOD = 100_000_000  # 10 Hz
 K = [250.0, 0.0, 160.0, 0.0, 250.0, 120.0, 0.0, 0.0, 1.0]
 GEOMETRY = {"camera_height": 1.5, "camera_pitch_deg": 10.0, "follow": "behind", "fps": 10.0}
 N = 12
+RESEND_S = 5.0  # publish_lockstep: an image without a result after this long is sent again
 
 
 def stamp_of(msg) -> int:
@@ -53,10 +54,17 @@ def publish_lockstep(client: Client, frames, stamps, timeout: float = 15.0, befo
     ahead of each image (e.g. to publish its boxes)."""
     for image, stamp in zip(frames, stamps):
         n = client.count("results")
-        if before is not None:
-            before(image, stamp)
-        client.image_pub.publish(client.image_msg(image, stamp))
-        assert wait_until(lambda n=n: client.count("results") > n, timeout), "no results for an image"
+        deadline = time.monotonic() + timeout
+        got = False
+        while not got and time.monotonic() < deadline:
+            # best effort (sensor-data QoS): a message sent the moment the publisher has matched the node can be
+            # lost while the node's side of discovery is still under way; sent again after RESEND_S without a
+            # result (never sooner, so a slow frame is not processed twice)
+            if before is not None:
+                before(image, stamp)
+            client.image_pub.publish(client.image_msg(image, stamp))
+            got = wait_until(lambda n=n: client.count("results") > n, min(RESEND_S, deadline - time.monotonic()))
+        assert got, "no results for an image"
 
 
 def send_camera_info(client: Client, k=K, n: int = 3) -> None:
