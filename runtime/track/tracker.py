@@ -70,6 +70,8 @@ from runtime.track.cost import (
 )
 from runtime.types import Detections, Track
 
+STAGES = ("high", "low", "recovery", "tentative")  # stages 2-5 of update, as Tracker.last_matches names them
+
 
 class TrackState(Enum):
     """Life cycle of a track (see the module docstring)."""
@@ -101,6 +103,7 @@ class TrackerConfig:
     part_weight: float = 0.9  # a part's similarity is discounted by this against a full-box match
     part_crowd_ioa: float = 0.5  # no part hypothesis for a detection lying more than this share inside another
     #   confirmed track's prediction (a person half hidden by another is ambiguous between the two); 1 = off
+    lost_cost: float = 0.0  # first stage: added to a lost track's cost (not its gate); LOST_COST_DOC
     max_misses: int = 20  # a track with more consecutive frames than this without a match is removed
     recover_max_misses: int = 10  # recovery stage: tracks unmatched for fewer frames than this; 0 = off
     recover_motion: bool = True  # recovery near the path last box -> prediction (False: near the last box)
@@ -187,6 +190,8 @@ class Tracker:
         self._kf = BoxKalmanBank()
         self._next_id = 1
         self.removed_ids: list[int] = []
+        self.last_matches: list[tuple[int | None, int, str, int]] = []  # diagnostics: (id, detection, stage,
+        #   hypothesis) of every match of the last update; stage one of STAGES, id None for a tentative track
 
     # ------------------------------------------------------------------------------------------ frames
 
@@ -207,12 +212,14 @@ class Tracker:
 
         # step 2: high detections against the tracks with an id, part-aware, score-fused
         pool, high = self._match(pool, high, pred, boxes, scores if c.fuse_score else None, c.match_iou,
-                                 matches, direction=c.direction_weight > 0)
+                                 matches, direction=c.direction_weight > 0, lost_cost=c.lost_cost)
+        stage_ends = [len(matches)]
         # step 3: low detections against the tracks still unmatched
         second = [i for i in pool if self._tracks[i].state is TrackState.CONFIRMED
                   or (c.low_lost and self._reliable(self._tracks[i]))]
         rest, _ = self._match(second, low, pred, boxes, None, c.low_match_iou, matches)
         pool = [i for i in pool if i not in second or i in rest]
+        stage_ends.append(len(matches))
         # step 4: recovery by motion consistency, against the high detections left
         cand = [i for i in pool if self._tracks[i].misses < c.recover_max_misses * c.rate_scale]
         if cand and high:
@@ -225,6 +232,7 @@ class Tracker:
             done = {cand[i] for i, _ in pairs}
             pool = [i for i in pool if i not in done]
             high = [high[j] for j in rest]
+        stage_ends.append(len(matches))
         # step 5: tentative tracks against the high detections left
         tentative = [i for i, t in enumerate(self._tracks) if t.state is TrackState.TENTATIVE]
         tentative, high = self._match(tentative, high, pred, boxes, scores if c.fuse_score else None,
@@ -235,6 +243,8 @@ class Tracker:
         for t in sorted((self._tracks[i] for i, _, _ in matches), key=lambda t: t.det_index):
             if t.state is TrackState.TENTATIVE and t.hits >= c.min_hits:
                 self._confirm(t)
+        stage = [STAGES[sum(k >= e for e in stage_ends)] for k in range(len(matches))]
+        self.last_matches = [(self._tracks[i].id, int(j), st, int(h)) for (i, j, h), st in zip(matches, stage)]
         # step 7: unmatched: tentative -> removed, confirmed -> lost, lost too long -> removed
         dead = set(tentative)
         for i in pool:
@@ -253,7 +263,7 @@ class Tracker:
     def propagate(self) -> list[Track]:
         """A frame without detection: coast every track one frame; report the confirmed ones with their
         predicted box (``misses`` = frames since the last match)."""
-        self.removed_ids = []
+        self.removed_ids, self.last_matches = [], []
         pred = self._predict()
         dead = set()
         for i, t in enumerate(self._tracks):
@@ -302,7 +312,8 @@ class Tracker:
             x[0:2] = centre + off * (limit / dist)
 
     def _match(self, rows: list[int], cols: list[int], pred, boxes, scores, gate: float, matches: list,
-               parts: bool | None = None, direction: bool = False) -> tuple[list[int], list[int]]:
+               parts: bool | None = None, direction: bool = False,
+               lost_cost: float = 0.0) -> tuple[list[int], list[int]]:
         """Hungarian between tracks ``rows`` and detections ``cols`` on 1 - sim (times the scores when
         given), gated; with ``direction`` the cost (not the gate) also gets the direction-consistency term;
         appends to ``matches`` and returns the unmatched (rows, cols)."""
@@ -325,6 +336,9 @@ class Tracker:
             term = direction_consistency(prev, last, boxes[cols])
             w = c.direction_weight * (scores[cols][None, :] if scores is not None else 1.0)
             cost = np.where(cost < INFEASIBLE, cost - w * term, INFEASIBLE)
+        if lost_cost > 0:
+            lost = np.array([self._tracks[i].state is TrackState.LOST for i in rows])[:, None]
+            cost = np.where(lost & (cost < INFEASIBLE), cost + lost_cost, cost)
         pairs, rest_r, rest_c = assign(cost)
         matches += [(rows[i], cols[j], int(hyp[i, j])) for i, j in pairs]
         return [rows[i] for i in rest_r], [cols[j] for j in rest_c]
