@@ -22,7 +22,9 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 2. high detections against the confirmed and lost tracks: Hungarian on 1 - score * sim (ByteTrack's
    score fusion) with ``sim`` the part-aware similarity of the predicted full-body box and the detection
    (an upper-body, legs or edge-cut box matches the matching part of the prediction), gated at
-   ``match_iou``;
+   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost``, so in a contest of more tracks
+   than detections a track matched on the frame before keeps its person unless the lost one overlaps clearly
+   better (a lost track left behind where its person was last seen no longer takes a passer-by's box);
 3. low detections against the tracks still unmatched (reliable lost ones too: this re-finds people
    coming out of an occlusion at a low score), part-aware similarity without fusion, gated at
    ``low_match_iou``;
@@ -103,7 +105,8 @@ class TrackerConfig:
     part_weight: float = 0.9  # a part's similarity is discounted by this against a full-box match
     part_crowd_ioa: float = 0.5  # no part hypothesis for a detection lying more than this share inside another
     #   confirmed track's prediction (a person half hidden by another is ambiguous between the two); 1 = off
-    lost_cost: float = 0.0  # first stage: added to a lost track's cost (not its gate); LOST_COST_DOC
+    lost_cost: float = 0.2  # first stage: added to a lost track's cost (not its gate), so it takes a detection
+    #   from a track matched on the frame before only with clearly more overlap (a ghost left behind does not)
     max_misses: int = 20  # a track with more consecutive frames than this without a match is removed
     recover_max_misses: int = 10  # recovery stage: tracks unmatched for fewer frames than this; 0 = off
     recover_motion: bool = True  # recovery near the path last box -> prediction (False: near the last box)
@@ -123,7 +126,8 @@ class TrackerConfig:
         if not 0.0 <= self.low_thr <= self.high_thr:
             raise HoeError(f"need 0 <= low_thr <= high_thr, got {self.low_thr}, {self.high_thr}")
         for name in ("match_iou", "low_match_iou", "tentative_iou", "part_iou", "part_weight",
-                     "recover_contain", "birth_margin", "reliable_rate", "direction_weight", "part_crowd_ioa"):
+                     "recover_contain", "birth_margin", "reliable_rate", "direction_weight", "part_crowd_ioa",
+                     "lost_cost"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise HoeError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 < self.part_max < 1.0:
@@ -336,7 +340,7 @@ class Tracker:
             term = direction_consistency(prev, last, boxes[cols])
             w = c.direction_weight * (scores[cols][None, :] if scores is not None else 1.0)
             cost = np.where(cost < INFEASIBLE, cost - w * term, INFEASIBLE)
-        if lost_cost > 0:
+        if lost_cost > 0:  # a lost track pays to take a detection from a track seen on the last frame
             lost = np.array([self._tracks[i].state is TrackState.LOST for i in rows])[:, None]
             cost = np.where(lost & (cost < INFEASIBLE), cost + lost_cost, cost)
         pairs, rest_r, rest_c = assign(cost)
