@@ -22,9 +22,10 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 2. high detections against the confirmed and lost tracks: Hungarian on 1 - score * sim (ByteTrack's
    score fusion) with ``sim`` the part-aware similarity of the predicted full-body box and the detection
    (an upper-body, legs or edge-cut box matches the matching part of the prediction), gated at
-   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost``, so in a contest of more tracks
-   than detections a track matched on the frame before keeps its person unless the lost one overlaps clearly
-   better (a lost track left behind where its person was last seen no longer takes a passer-by's box);
+   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost`` (scaled below 30 fps), so
+   in a contest of more tracks than detections a track matched on the frame before keeps its person unless
+   the lost one overlaps clearly better (a lost track left where its person was last seen no longer takes a
+   passer-by's box);
 3. low detections against the tracks still unmatched (reliable lost ones too: this re-finds people
    coming out of an occlusion at a low score), part-aware similarity without fusion, gated at
    ``low_match_iou``;
@@ -106,7 +107,8 @@ class TrackerConfig:
     part_crowd_ioa: float = 0.5  # no part hypothesis for a detection lying more than this share inside another
     #   confirmed track's prediction (a person half hidden by another is ambiguous between the two); 1 = off
     lost_cost: float = 0.2  # first stage: added to a lost track's cost (not its gate), so it takes a detection
-    #   from a track matched on the frame before only with clearly more overlap (a ghost left behind does not)
+    #   from a track matched on the frame before only with clearly more overlap (a ghost left behind does not);
+    #   the value at 30 fps and above, scaled by frame_rate / 30 below (lost_penalty)
     max_misses: int = 20  # a track with more consecutive frames than this without a match is removed
     recover_max_misses: int = 10  # recovery stage: tracks unmatched for fewer frames than this; 0 = off
     recover_motion: bool = True  # recovery near the path last box -> prediction (False: near the last box)
@@ -149,6 +151,11 @@ class TrackerConfig:
     def rate_scale(self) -> float:
         """Frames at this frame rate per frame at the 10 fps the frame counts are given for."""
         return self.frame_rate / 10.0
+
+    @property
+    def lost_penalty(self) -> float:
+        """``lost_cost`` at this frame rate: in full from 30 fps, in proportion below (docs/tracking.md)."""
+        return self.lost_cost * min(1.0, self.frame_rate / 30.0)
 
     @classmethod
     def field_names(cls) -> list[str]:
@@ -216,7 +223,7 @@ class Tracker:
 
         # step 2: high detections against the tracks with an id, part-aware, score-fused
         pool, high = self._match(pool, high, pred, boxes, scores if c.fuse_score else None, c.match_iou,
-                                 matches, direction=c.direction_weight > 0, lost_cost=c.lost_cost)
+                                 matches, direction=c.direction_weight > 0, lost_cost=c.lost_penalty)
         stage_ends = [len(matches)]
         # step 3: low detections against the tracks still unmatched
         second = [i for i in pool if self._tracks[i].state is TrackState.CONFIRMED

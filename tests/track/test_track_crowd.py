@@ -48,3 +48,9 @@ def test_a_ghost_does_not_take_a_walker_passing_through_it():
             a_ids += a
     assert b_id is not None and b_id not in a_ids
     assert set(a_ids) == {a_ids[0]}
+
+
+def test_the_lost_cost_is_full_from_30_fps_and_in_proportion_below():
+    for fps, want in ((30, 0.2), (60, 0.2), (15, 0.1), (10, 0.2 / 3)):
+        assert abs(Tracker(frame_rate=fps).config.lost_penalty - want) < 1e-12
+    assert Tracker(lost_cost=0, frame_rate=30).config.lost_penalty == 0.0
