@@ -278,9 +278,12 @@ class FrameBudget:
     to a credit that a HOE frame spends (so E = 2.5 runs frames 0, 3, 5, 8, 10, ...: the budget used exactly,
     not rounded up to a whole cadence), and the filters predict the frames between (what that costs in
     heading MAE: bench/README.md, section HOE rate). The persons get HOE by ``runtime.pipeline.FollowFirst(N -
-    1)``: the followed person on every HOE frame, the others round-robin; when only one crop fits (N = 1), every
-    ``others_every``-th HOE frame (3rd) goes to the others instead (``OthersFirst``, round-robin), so they are
-    not starved: the followed person then gets 2 of 3 HOE frames. Until a stage has been measured the
+    1)``: the followed person on every HOE frame, the others round-robin. When only one crop fits (N = 1), every
+    k-th HOE frame goes to the others instead (``OthersFirst``, round-robin), so they are not starved, with k
+    as small as keeps the followed person's own cadence within ``max_hoe_every`` (M) frames: its HOE then comes
+    every E k / (k - 1) frames, so k = max(``others_every``, ceil(M / (M - E))) while E < M, and no turn for
+    the others once E = M (with a 70 ms crop in a 40 ms frame, E = 2.33 and k = 5: the target every 2.9
+    frames, each of 3 others about every 35). Until a stage has been measured the
     plan is K = 1 and every person, so the first frames measure everything. Each frame's decision is in its JSON
     line (``FrameResult.ran``: whether the detector ran, how many crops, the plan's K, N and E).
     """
@@ -336,10 +339,12 @@ class FrameBudget:
 
     def schedule_for(self, plan: BudgetPlan) -> HoeSchedule:
         """Who gets this HOE frame's crops under ``plan`` (call once per frame that runs HOE; see the class
-        docstring): ``FollowFirst(N - 1)``, and when N = 1 every ``others_every``-th such frame ``OthersFirst``."""
-        if plan.crops == 1 and self.others_every > 1:
+        docstring): ``FollowFirst(N - 1)``, and when N = 1 every k-th such frame ``OthersFirst``."""
+        m, e = float(self.max_hoe_every), plan.hoe_every
+        if plan.crops == 1 and self.others_every > 1 and e < m - 1e-9:
+            k = max(self.others_every, math.ceil(m / (m - e) - 1e-9))
             self._single_crop_frames += 1
-            if self._single_crop_frames % self.others_every == 0:
+            if self._single_crop_frames % k == 0:
                 return OthersFirst()
         return FollowFirst(max((plan.crops or 1) - 1, 0))
 

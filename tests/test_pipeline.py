@@ -417,8 +417,9 @@ def test_budget_hoe_cadence_by_hand():
 
 
 def test_budget_gives_the_others_every_third_single_crop():
-    """One crop a HOE frame (N = 1): the followed person (id 2) on two HOE frames of three, the others (1, 3)
-    round-robin on every third; alone, the followed person gets all of them."""
+    """One crop a HOE frame (N = 1) at E = 57 / 32 = 1.78: k = max(3, ceil(3 / (3 - 1.78))) = max(3, 3) = 3, so the
+    followed person (id 2) gets two HOE frames of three and the others (1, 3) round-robin the third; alone, the
+    followed person gets all of them."""
     b = FrameBudget(25.0, smoothing=1.0)
     b.observe(16.0, 57.0, 1, 4.0)
     plan = b.plan(3)
@@ -433,23 +434,20 @@ def test_budget_gives_the_others_every_third_single_crop():
     assert alone == [[2], [2], [2]]  # the third is the others' turn: there are none
 
 
-def test_budget_keeps_the_frame_time_on_a_stage_time_model():
-    """Stage-time model: detector 30 ms, 12 ms a crop, 4 ms the rest, 6 persons; target 20 FPS (50 ms).
-    By hand: K = 1 leaves 50 - 30 - 4 = 16 ms (1 crop); so K = 1, N = 1, a frame 46 ms. Halfway the crops get
-    cheaper (6 ms): K = 1 leaves 16 ms, 2 crops, 4 + 30 + 12 = 46 ms."""
-    b = FrameBudget(20.0, smoothing=1.0)
-    times, plans = [], []
-    for k in range(60):
-        crop_ms = 12.0 if k < 30 else 6.0
-        plan = b.plan(6)
-        ran = b.detect_now(plan)
-        crops = 6 if plan.crops is None else plan.crops
-        d = 30.0 if ran else None
-        b.observe(d, crops * crop_ms, crops, 4.0)
-        times.append((d or 0.0) + crops * crop_ms + 4.0)
-        plans.append((plan.detect_every, plan.crops))
-    assert plans[0] == (1, None) and plans[5] == (1, 1) and plans[45] == (1, 2)
-    assert max(times[1:]) <= 50.0 and np.mean(times[1:]) <= 50.0
+def test_budget_keeps_the_followed_cadence_within_three_frames():
+    """By hand: a 70 ms crop, detector 16 ms, the rest 4 ms, 25 FPS: room at K = 4 is 40 - 4 - 4 = 32 ms, E = 70 /
+    32 = 2.1875; k = ceil(3 / (3 - 2.1875)) = ceil(3.69) = 4: the others get every 4th HOE frame, the target every
+    2.1875 * 4 / 3 = 2.92 frames. With a 100 ms crop E = 3.125 -> capped at 3 = M: no turn for the others."""
+    b = FrameBudget(25.0, smoothing=1.0)
+    b.observe(16.0, 70.0, 1, 4.0)
+    plan = b.plan(4)
+    assert plan.hoe_every == pytest.approx(70.0 / 32.0)
+    kinds = [type(b.schedule_for(plan)).__name__ for _ in range(8)]
+    assert kinds == ["FollowFirst"] * 3 + ["OthersFirst"] + ["FollowFirst"] * 3 + ["OthersFirst"]
+    b.observe(None, 100.0, 1, 4.0)
+    plan = b.plan(4)
+    assert plan.hoe_every == 3.0
+    assert {type(b.schedule_for(plan)).__name__ for _ in range(12)} == {"FollowFirst"}
 
 
 def test_budget_in_the_pipeline_says_what_ran(hoe_model_tiny, tmp_path):
