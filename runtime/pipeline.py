@@ -256,6 +256,9 @@ class BudgetPlan:
     # a frame does not fit
 
 
+BUDGET_HEADROOM = 0.97  # FrameBudget plans to this share of the frame time (its docstring says why)
+
+
 class FrameBudget:
     """A frame budget (``PipelineConfig.target_fps``, ``hoe-infer --target-fps N``): how often the detector
     runs, how many persons get HOE on a frame and, when not even one crop a frame fits, on which frames HOE runs
@@ -269,7 +272,8 @@ class FrameBudget:
     writers run; a gap longer than half the budget is a source waiting for its next frame and counts 0). With
     the detector on every K-th frame, N crops on every E-th frame, a frame costs on average D / K + F + N C / E,
     and the budget is
-    B = 1000 / target_fps. The room left for HOE at detector rate K is R(K) = B - D / K - F. The plan:
+    B = HEADROOM x 1000 / target_fps (HEADROOM = 0.97: the averages lag a frame's cost that varies, and the
+    first frame measures every stage at once; without it 25 FPS ran at 24.5 on vtest.avi). The room left for HOE at detector rate K is R(K) = B - D / K - F. The plan:
 
         N(K) = floor(R(K) / C),  K = min{K : N(K) >= 1},  N = min(N(K), persons),  E = 1;
 
@@ -289,13 +293,15 @@ class FrameBudget:
     """
 
     def __init__(self, target_fps: float, max_detect_every: int = 4, smoothing: float = 0.2,
-                 max_hoe_every: int = 3, others_every: int = 3):
+                 max_hoe_every: int = 3, others_every: int = 3, headroom: float = BUDGET_HEADROOM):
         if not (target_fps > 0 and math.isfinite(target_fps)):
             raise ValueError(f"target_fps must be a positive number, got {target_fps}")
         if max_detect_every < 1 or max_hoe_every < 1:
             raise ValueError(f"max_detect_every and max_hoe_every must be >= 1, got {max_detect_every}, "
                              f"{max_hoe_every}")
-        self.budget_ms = 1000.0 / float(target_fps)
+        if not 0.0 < headroom <= 1.0:
+            raise ValueError(f"headroom must be in (0, 1], got {headroom}")
+        self.budget_ms = float(headroom) * 1000.0 / float(target_fps)
         self.max_detect_every = int(max_detect_every)
         self.max_hoe_every = int(max_hoe_every)
         self.others_every = int(others_every)

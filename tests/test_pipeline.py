@@ -378,13 +378,13 @@ def test_every_second_frame_schedule_in_the_pipeline(hoe_model_tiny, tmp_path):
 # ------------------------------------------------------------------------------------------ frame budget
 
 def test_budget_plan_by_hand():
-    b = FrameBudget(25.0)  # 40 ms a frame
+    b = FrameBudget(25.0, headroom=1.0)  # 40 ms a frame
     assert (b.plan(5).detect_every, b.plan(5).crops) == (1, None)  # nothing measured yet: everything
     b.observe(30.0, 20.0, 1, 5.0)  # detector 30 ms, one crop 20 ms, the rest 5 ms
     # K = 1: 40 - 30 - 5 = 5 ms, no crop fits; K = 2: 40 - 15 - 5 = 20 ms: one crop
     p = b.plan(5)
     assert (p.detect_every, p.crops) == (2, 1)
-    b2 = FrameBudget(25.0, smoothing=1.0)
+    b2 = FrameBudget(25.0, headroom=1.0, smoothing=1.0)
     b2.observe(30.0, 20.0, 2, 5.0)  # 10 ms a crop: K = 2 leaves 20 ms, two crops
     assert (b2.plan(5).detect_every, b2.plan(5).crops) == (2, 2)
     assert b2.plan(1).crops == 1  # never more crops than persons
@@ -400,27 +400,31 @@ def test_budget_hoe_cadence_by_hand():
     first frame runs) by hand: 1 -> run, 0.561, 1.123 -> run, 0.684, 1.246 -> run, 0.807, 1.368 -> run, 0.930,
     1.491 -> run, 1.053 -> run: 6 HOE frames in 10 = 0.6, near 1 / E = 0.56. At 10 FPS (100 ms) one crop fits
     at K = 1: 100 - 16 - 4 = 80 ms, N = 1, E = 1; with 30 ms crops, N = floor(80 / 30) = 2."""
-    b = FrameBudget(25.0, smoothing=1.0)
+    b = FrameBudget(25.0, headroom=1.0, smoothing=1.0)
     b.observe(16.0, 57.0, 1, 4.0)
     p = b.plan(5)
     assert (p.detect_every, p.crops) == (4, 1) and p.hoe_every == pytest.approx(57.0 / 32.0)
     ran = [b.hoe_now(p) for _ in range(10)]
     assert ran == [True, False, True, False, True, False, True, False, True, True]
     assert [b.detect_now(p) for _ in range(8)] == [True, False, False, False, True, False, False, False]
-    b10 = FrameBudget(10.0, smoothing=1.0)
+    b10 = FrameBudget(10.0, headroom=1.0, smoothing=1.0)
     b10.observe(16.0, 57.0, 1, 4.0)
     assert (b10.plan(5).detect_every, b10.plan(5).crops, b10.plan(5).hoe_every) == (1, 1, 1)
     b10.observe(16.0, 60.0, 2, 4.0)
     assert (b10.plan(5).detect_every, b10.plan(5).crops, b10.plan(5).hoe_every) == (1, 2, 1)
     with pytest.raises(ValueError, match="max_hoe_every"):
-        FrameBudget(25.0, max_hoe_every=0)
+        FrameBudget(25.0, headroom=1.0, max_hoe_every=0)
+    # the default plans to 97 % of the frame: 38.8 ms at 25 FPS; K = 4 leaves 38.8 - 4 - 4 = 30.8 ms, E = 57 / 30.8
+    d = FrameBudget(25.0, smoothing=1.0)
+    d.observe(16.0, 57.0, 1, 4.0)
+    assert d.budget_ms == pytest.approx(38.8) and d.plan(5).hoe_every == pytest.approx(57.0 / 30.8)
 
 
 def test_budget_gives_the_others_every_third_single_crop():
     """One crop a HOE frame (N = 1) at E = 57 / 32 = 1.78: k = max(3, ceil(3 / (3 - 1.78))) = max(3, 3) = 3, so the
     followed person (id 2) gets two HOE frames of three and the others (1, 3) round-robin the third; alone, the
     followed person gets all of them."""
-    b = FrameBudget(25.0, smoothing=1.0)
+    b = FrameBudget(25.0, headroom=1.0, smoothing=1.0)
     b.observe(16.0, 57.0, 1, 4.0)
     plan = b.plan(3)
     last: dict[int, int] = {}
@@ -438,7 +442,7 @@ def test_budget_keeps_the_followed_cadence_within_three_frames():
     """By hand: a 70 ms crop, detector 16 ms, the rest 4 ms, 25 FPS: room at K = 4 is 40 - 4 - 4 = 32 ms, E = 70 /
     32 = 2.1875; k = ceil(3 / (3 - 2.1875)) = ceil(3.69) = 4: the others get every 4th HOE frame, the target every
     2.1875 * 4 / 3 = 2.92 frames. With a 100 ms crop E = 3.125 -> capped at 3 = M: no turn for the others."""
-    b = FrameBudget(25.0, smoothing=1.0)
+    b = FrameBudget(25.0, headroom=1.0, smoothing=1.0)
     b.observe(16.0, 70.0, 1, 4.0)
     plan = b.plan(4)
     assert plan.hoe_every == pytest.approx(70.0 / 32.0)
