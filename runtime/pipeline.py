@@ -273,7 +273,8 @@ class FrameBudget:
     the detector on every K-th frame, N crops on every E-th frame, a frame costs on average D / K + F + N C / E,
     and the budget is
     B = HEADROOM x 1000 / target_fps (HEADROOM = 0.97: the averages lag a frame's cost that varies, and the
-    first frame measures every stage at once; without it 25 FPS ran at 24.5 on vtest.avi). The room left for HOE at detector rate K is R(K) = B - D / K - F. The plan:
+    first frame measures every stage at once; without it 25 FPS ran at 24.5 on vtest.avi). The room left for
+    HOE at detector rate K is R(K) = B - D / K - F. The plan:
 
         N(K) = floor(R(K) / C),  K = min{K : N(K) >= 1},  N = min(N(K), persons),  E = 1;
 
