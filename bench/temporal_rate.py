@@ -5,7 +5,7 @@
 
 1. MAE against rate: the held-out clips of bench.temporal (recorded through the pipeline once) are replayed
    together as one crowd: on tick t each clip shows its frame t, so the crowd is the clips' persons (six,
-   about vtest.avi's five a frame). Each schedule of runtime/pipeline.py (``parse_schedule``) picks, per tick,
+   about vtest.avi's five a frame). Each schedule of runtime/hoe/schedule.py (``parse_schedule``) picks, per tick,
    whose recorded estimate is used; the others are predicted by their filter (the pipeline's smoothing step,
    as bench.temporal replays it). Reported: the MAE of the smoothed heading over every visible frame, the
    crops a frame, and for ``follow:N`` the target's MAE (the first clip's person) beside the others'. The

@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame budget: the detector's rate, the persons with HOE a frame (follow target "
                         "first, others round-robin) and, when one crop a frame does not fit, HOE on one frame in E, "
                         "chosen from measured stage times while running; each JSON line says what ran "
-                        "(runtime/pipeline.py FrameBudget)")
+                        "(runtime/hoe/schedule.py FrameBudget)")
     p.add_argument("--temporal", choices=TEMPORAL_FILTERS, default=DEFAULT_TEMPORAL,
                    help=f"heading filter behind the confidence gate (default {DEFAULT_TEMPORAL}: the model's 72-bin "
                         "distribution every frame; 'paper': the paper's gate pick as if current; "

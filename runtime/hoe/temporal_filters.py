@@ -30,7 +30,7 @@ from runtime.hoe.temporal import AngleKalman, ConfidenceGate, TrackSmoother
 
 TEMPORAL_FILTERS = ("paper", "delayed", "kalman", "grid")
 DEFAULT_TEMPORAL = "grid"  # chosen on bench.temporal's clips: bench/README.md, section Temporal
-# the default HOE cadence (runtime.pipeline.parse_schedule): each person on every 3rd frame, the filter predicting
+# the default HOE cadence (runtime.hoe.schedule.parse_schedule): each person on every 3rd frame, the filter predicting
 # between; with the default filter the fastest schedule within 1 deg of every-frame HOE on bench.temporal's clips
 # (bench/README.md, section HOE rate). "all" = every person on every frame.
 DEFAULT_HOE_SCHEDULE = "every:3"
