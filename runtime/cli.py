@@ -99,11 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-crops", type=int, metavar="N",
                    help="HOE budget: at most N persons estimated per frame, round-robin (default: all)")
     p.add_argument("--hoe-schedule", default=DEFAULT_HOE_SCHEDULE, metavar="S",
-                   help=f"which persons get HOE on a frame (default {DEFAULT_HOE_SCHEDULE}: each person on every "
-                        "3rd frame, within 1 deg of every frame on the temporal benchmark); all (every person, "
-                        "every frame), every:K, rr:N, uncertain:N or follow:N (the followed person every frame, "
-                        "N others round-robin); the rest are predicted by their filter (bench/README.md, section "
-                        "HOE rate)")
+                   help=f"which persons get HOE on a frame (default {DEFAULT_HOE_SCHEDULE}: every person, every "
+                        "frame); every:K (each person on every K-th frame: every:3 costs 0.6 deg MAE overall for "
+                        "a third of the crops, but lags fast turns), rr:N, uncertain:N or follow:N (the followed "
+                        "person every frame, N others round-robin); the rest are predicted by their filter "
+                        "(bench/README.md, section HOE rate)")
     p.add_argument("--target-fps", type=float, metavar="N",
                    help="frame budget: the detector's rate, the persons with HOE a frame (follow target "
                         "first, others round-robin) and, when one crop a frame does not fit, HOE on one frame in E, "

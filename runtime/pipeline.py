@@ -89,8 +89,8 @@ class PipelineConfig:
     nms_thr: float = 0.45  # detector NMS IoU
     max_crops: int | None = None  # HOE budget: crops per frame (round-robin across tracks); None = all
     # which persons get HOE on a frame (parse_schedule: all, every:K, rr:N, uncertain:N, follow:N); the others
-    # are predicted by their filter. Default every:3, the fastest within 1 deg of every frame ("all") with the
-    # default filter: bench/README.md, section HOE rate
+    # are predicted by their filter. Default all (every frame): a fixed every:3 lags fast turns (bench/README.md,
+    # section HOE rate)
     hoe_schedule: str = DEFAULT_HOE_SCHEDULE
     # frame budget (FrameBudget below): detector rate and crops a frame chosen from measured stage times,
     # follow target first; replaces detect_every and hoe_schedule; None = off

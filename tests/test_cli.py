@@ -88,10 +88,7 @@ def test_boxes_end_to_end_json_and_video(small_video, hoe_model_tiny, tmp_path):
         check_person_schema(p)
         assert p["id"] == 1  # one moving box: one stable id
         assert p["box"] == pytest.approx(list(small_video_box(i)), abs=0.05)
-        # the default cadence (every:3): HOE when the track is new (frame 1), then on frames k with (k + id) % 3
-        # == 0 (2, 5, 8, ...); the filter's heading on every frame
-        assert (p["deg"] is not None) == (i == 1 or (i + 1) % 3 == 0), i
-        assert (p["deg"] is None or p["deg"] % 5 == 0) and p["smoothed_deg"] is not None
+        assert p["deg"] is not None and p["deg"] % 5 == 0 and p["smoothed_deg"] is not None
         assert p["score"] == pytest.approx(0.95)
     assert count_frames(out_video) == (SMALL_VIDEO_FRAMES, 320, 240)
     assert "UNTRAINED" in proc.stderr

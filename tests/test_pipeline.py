@@ -57,9 +57,8 @@ def boxes_file(tmp_path, per_frame: dict[int, list]) -> ExternalBoxes:
 
 def cfg(**kw) -> PipelineConfig:
     """Tracks confirmed at their first detection and HOE for every person on every frame, so these tests count
-    frames simply; the defaults (a second detection first; each person on every 3rd frame) have their own
-    tests, test_default_birth_rule_reports_from_the_second_detection and
-    test_default_schedule_estimates_each_person_every_third_frame."""
+    frames simply; the default birth rule (a second detection first) has its own test,
+    test_default_birth_rule_reports_from_the_second_detection."""
     return PipelineConfig(shared_pool=False, **{"min_hits": 1, "hoe_schedule": "all", **kw})
 
 
@@ -276,14 +275,14 @@ def test_default_birth_rule_reports_from_the_second_detection(hoe_model_tiny, tm
     assert pipe.seen_ids == {1} and results[1].persons[0].box == tuple(float(v) for v in THREE[0])
 
 
-def test_default_schedule_estimates_each_person_every_third_frame(hoe_model_tiny, tmp_path):
-    """The default cadence (every:3): a new person at once, then on frames k with (k + id) mod 3 == 0. By hand,
-    ids 1, 2, 3 born on frame 0: id 2 on frames 1, 4, 7; id 1 on 2, 5, 8; id 3 on 3, 6; so one crop a frame
-    after the first. Between its estimates a person is predicted: smoothed_deg on every frame."""
+def test_every_third_frame_schedule_by_hand(hoe_model_tiny, tmp_path):
+    """every:3: a new person at once, then on frames k with (k + id) mod 3 == 0. By hand, ids 1, 2, 3 born on
+    frame 0: id 2 on frames 1, 4, 7; id 1 on 2, 5, 8; id 3 on 3, 6; so one crop a frame after the first. Between
+    its estimates a person is predicted: smoothed_deg on every frame. (The default is all: every frame.)"""
     boxes = boxes_file(tmp_path, {i: THREE for i in range(9)})
-    pipe = Pipeline(hoe_model_tiny, boxes, config=PipelineConfig(shared_pool=False, min_hits=1),
-                    warn_untrained=False)
-    assert pipe.config.hoe_schedule == "every:3"
+    pipe = Pipeline(hoe_model_tiny, boxes, config=PipelineConfig(shared_pool=False, min_hits=1,
+                                                                 hoe_schedule="every:3"), warn_untrained=False)
+    assert PipelineConfig().hoe_schedule == "all"
     results = [pipe.process(f) for f in frames_of(9)]
     estimated = {i: [k for k, r in enumerate(results) for p in r.persons if p.id == i and p.deg is not None]
                  for i in (1, 2, 3)}

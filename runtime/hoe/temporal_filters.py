@@ -30,10 +30,11 @@ from runtime.hoe.temporal import AngleKalman, ConfidenceGate, TrackSmoother
 
 TEMPORAL_FILTERS = ("paper", "delayed", "kalman", "grid")
 DEFAULT_TEMPORAL = "grid"  # chosen on bench.temporal's clips: bench/README.md, section Temporal
-# the default HOE cadence (runtime.hoe.schedule.parse_schedule): each person on every 3rd frame, the filter predicting
-# between; with the default filter the fastest schedule within 1 deg of every-frame HOE on bench.temporal's clips
-# (bench/README.md, section HOE rate). "all" = every person on every frame.
-DEFAULT_HOE_SCHEDULE = "every:3"
+# the default HOE cadence (runtime.hoe.schedule.parse_schedule): every person on every frame. "every:3" is the
+# fastest fixed cadence within 1 deg of it overall, but it lags fast turns by 5.5 deg more than the raw estimate
+# on bench.temporal's clips (bench/README.md, section HOE rate): a choice for a slow CPU (--target-fps uses it
+# as its bound), not the default.
+DEFAULT_HOE_SCHEDULE = "all"
 KALMAN_GATE_CHI2 = 6.63  # the every-frame filter's outlier gate when none is set (chi-square, df 1, 99 %)
 
 

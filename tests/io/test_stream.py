@@ -48,9 +48,8 @@ def test_source_end_and_max_frames(pipe):
     w = ListWriter()
     assert isinstance(w, ResultWriter)
     s = run_stream(frames(4), pipe, [w])
-    # the person is reported from its second detection (the tracker's birth rule): 3 person-frames of 4; HOE
-    # (the default every:3, id 1) when new (frame 1) and on frame 2 ((2 + 1) % 3 == 0), not on frame 3
-    assert (s.status, s.frames, w.frames, s.persons, s.estimated) == (EXIT_OK, 4, [0, 1, 2, 3], 3, 2)
+    # the person is reported from its second detection (the tracker's birth rule): 3 person-frames of 4
+    assert (s.status, s.frames, w.frames, s.persons, s.estimated) == (EXIT_OK, 4, [0, 1, 2, 3], 3, 3)
     w2 = ListWriter()
     s = run_stream(frames(10), pipe, [w2, None], max_frames=3)
     assert (s.status, s.frames, w2.frames) == (EXIT_OK, 3, [0, 1, 2])

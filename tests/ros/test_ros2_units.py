@@ -151,8 +151,8 @@ def test_parameters_build_the_pipeline_config_hoe_infer_would(tmp_path):
     assert c.max_crops is None and c.threads is None and c.kalman_gate_chi2 is None  # 0 = hoe-infer's "not given"
     assert c.score_thr == 0.05 and c.low_score_thr == 0.05  # hoe-infer: low = min(0.1, score_thr)
     assert not s.mount_given and robot_stage(s, None) is None
-    # hoe-infer's defaults: the grid filter, every person on every 3rd frame, no frame budget
-    assert (c.temporal, c.hoe_schedule, c.target_fps) == ("grid", "every:3", None)
+    # hoe-infer's defaults: the grid filter, every person on every frame, no frame budget
+    assert (c.temporal, c.hoe_schedule, c.target_fps) == ("grid", "all", None)
     s2 = read_parameters(StaticParameters({"model": "m.onnx", "boxes_file": str(write_boxes(tmp_path)),
                                            "temporal": "paper", "hoe_schedule": "all", "target_fps": 25.0}))
     assert (s2.config.temporal, s2.config.hoe_schedule, s2.config.target_fps) == ("paper", "all", 25.0)
