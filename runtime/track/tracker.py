@@ -32,7 +32,8 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 4. recovery: tracks with an id, still unmatched and unmatched for fewer than ``recover_max_misses``
    frames, against the high detections left, by motion consistency: the detection must lie near the path
    from the track's last matched box to its coasted prediction (a narrow distant person whose prediction
-   drifted off, a blob that changed width, a person who stopped behind an occluder);
+   drifted off, a blob that changed width, a person who stopped behind an occluder); a detection mostly
+   inside another confirmed track's prediction is tried as a full box only, as in stage 2;
 5. tentative tracks against the high detections left (fused IoU >= ``tentative_iou``, as ByteTrack's
    unconfirmed stage): they never take a detection a track with an id could have;
 6. matched tracks are corrected with the detection completed to a full body (a part keeps the track's
@@ -235,9 +236,14 @@ class Tracker:
         cand = [i for i in pool if self._tracks[i].misses < c.recover_max_misses * c.rate_scale]
         if cand and high:
             last = np.array([self._tracks[i].full_box for i in cand])
-            cost, hyp = recovery_cost(last, boxes[high], pred[cand] if c.recover_motion else None, c.match_iou,
-                                      c.recover_dist, c.recover_height_ratio, c.recover_contain,
-                                      c.part_max if c.part_aware else None)
+            args = (last, boxes[high], pred[cand] if c.recover_motion else None, c.match_iou, c.recover_dist,
+                    c.recover_height_ratio, c.recover_contain)
+            cost, hyp = recovery_cost(*args, c.part_max if c.part_aware else None)
+            if c.part_crowd_ioa < 1.0 and (hyp != FULL).any():  # stage 2's crowd rule: no part in a crowd
+                ambiguous = (hyp != FULL) & (self._crowding(cand, pred, boxes[high]) > c.part_crowd_ioa)
+                if ambiguous.any():
+                    full_cost, _ = recovery_cost(*args, None)
+                    cost, hyp = np.where(ambiguous, full_cost, cost), np.where(ambiguous, FULL, hyp)
             pairs, _, rest = assign(cost)
             matches += [(cand[i], high[j], int(hyp[i, j])) for i, j in pairs]
             done = {cand[i] for i, _ in pairs}

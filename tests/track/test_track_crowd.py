@@ -54,3 +54,35 @@ def test_the_lost_cost_is_full_from_30_fps_and_in_proportion_below():
     for fps, want in ((30, 0.2), (60, 0.2), (15, 0.1), (10, 0.2 / 3)):
         assert abs(Tracker(frame_rate=fps).config.lost_penalty - want) < 1e-12
     assert Tracker(lost_cost=0, frame_rate=30).config.lost_penalty == 0.0
+
+
+def test_recovery_takes_no_part_hypothesis_inside_another_persons_box():
+    """Issue 26, third round. A (40 x 120) walks right at 6 px a frame up to x = 100, then goes unseen for 5
+    frames (lost; its prediction coasts on towards x = 130); B (x 112-162, y 90-230) stands beside it and is
+    seen on every frame. Then a 40 x 60 box appears at A's last place (x 100-140, y 100-160): A's upper half,
+    or a part of B (30 x 60 of its 40 x 60 lie in B's box: 0.75 > part_crowd_ioa 0.5). Stage 2 does not take
+    it (the prediction moved on). Stage 4 on main took it for A as A's upper part (completed centre on A's
+    last centre: distance 0), the part hypothesis stage 2 already refuses in a crowd. Now stage 4 applies the
+    same crowd rule: as a full box its centre (120, 130) lies 30 px off A's path (last centre (120, 160) ->
+    prediction, about (150, 160)), 30 / 90 mean heights = 0.33 > recover_dist 0.2, so A stays lost."""
+    trk = Tracker(frame_rate=10)
+    b = [112.0, 90.0, 162.0, 230.0]
+    for f in range(8):
+        x = 100.0 - 6.0 * (7 - f)
+        out = step(trk, [[x, 100.0, x + 40.0, 220.0], b])
+    assert [t.id for t in out] == [1, 2]
+    for _ in range(5):
+        step(trk, [b])
+    out = step(trk, [b, [100.0, 100.0, 140.0, 160.0]])
+    assert [t.id for t in out] == [2]
+    assert all(stage != "recovery" for _, _, stage, _ in trk.last_matches)
+    # the same box with B gone is no longer ambiguous: A is found again as its upper part, in stage 4
+    trk = Tracker(frame_rate=10)
+    for f in range(8):
+        x = 100.0 - 6.0 * (7 - f)
+        step(trk, [[x, 100.0, x + 40.0, 220.0]])
+    for _ in range(5):
+        step(trk, [])
+    out = step(trk, [[100.0, 100.0, 140.0, 160.0]])
+    assert [t.id for t in out] == [1]
+    assert trk.last_matches == [(1, 0, "recovery", 1)]
