@@ -27,9 +27,9 @@ import numpy as np
 
 from bench.temporal import DEFAULT_SEEDS, clip_dirs, record, replay, scored_frames
 from runtime.errors import CommandParser, guarded_main
+from runtime.hoe.schedule import ScheduleState, parse_schedule
 from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, make_smoother
 from runtime.metrics import angular_error_deg
-from runtime.pipeline import ScheduleState, parse_schedule
 
 RATE_SCHEDULES = ("all", "every:2", "every:3", "every:4", "rr:3", "rr:2", "uncertain:3", "uncertain:2", "follow:2",
                   "follow:1")

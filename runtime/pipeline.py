@@ -53,16 +53,7 @@ from runtime.detect.yolox import load_detector
 from runtime.errors import HoeError
 from runtime.hoe.crop import cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
-from runtime.hoe.schedule import BUDGET_HEADROOM as BUDGET_HEADROOM
-from runtime.hoe.schedule import SCHEDULES as SCHEDULES
-from runtime.hoe.schedule import BudgetPlan as BudgetPlan
-from runtime.hoe.schedule import EveryFrame as EveryFrame
-from runtime.hoe.schedule import EveryKth as EveryKth
-from runtime.hoe.schedule import FollowFirst as FollowFirst
 from runtime.hoe.schedule import FrameBudget, HoeSchedule, ScheduleState, choose_round_robin, parse_schedule
-from runtime.hoe.schedule import MostUncertain as MostUncertain
-from runtime.hoe.schedule import OthersFirst as OthersFirst
-from runtime.hoe.schedule import RoundRobin as RoundRobin
 from runtime.hoe.temporal_filters import (
     DEFAULT_HOE_SCHEDULE,
     DEFAULT_TEMPORAL,
@@ -92,7 +83,7 @@ class PipelineConfig:
     # are predicted by their filter. Default all (every frame): a fixed every:3 lags fast turns (bench/README.md,
     # section HOE rate)
     hoe_schedule: str = DEFAULT_HOE_SCHEDULE
-    # frame budget (FrameBudget below): detector rate and crops a frame chosen from measured stage times,
+    # frame budget (runtime/hoe/schedule.py): detector rate and crops a frame chosen from measured stage times,
     # follow target first; replaces detect_every and hoe_schedule; None = off
     target_fps: float | None = None
     # the heading filter (runtime/hoe/temporal_filters.py): "grid" (the model's 72 bins, every frame), "kalman"

@@ -18,19 +18,17 @@ from runtime.detect.boxes import ExternalBoxes
 from runtime.errors import HoeError
 from runtime.hoe.crop import crop_batch, cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
-from runtime.hoe.session import Session, make_session
-from runtime.pipeline import (
+from runtime.hoe.schedule import (
     EveryKth,
     FollowFirst,
     FrameBudget,
     MostUncertain,
-    Pipeline,
-    PipelineConfig,
     ScheduleState,
-    StageTimer,
     choose_round_robin,
     parse_schedule,
 )
+from runtime.hoe.session import Session, make_session
+from runtime.pipeline import Pipeline, PipelineConfig, StageTimer
 from runtime.types import Frame, PersonSource
 
 from conftest import REPO, STUB_PERSON_BOX, RecordingSession, small_video_frame

@@ -216,7 +216,6 @@ class FrameBudget:
     def plan(self, persons: int) -> BudgetPlan:
         if self.detect_ms is None or self.crop_ms is None or self.other_ms is None:
             return BudgetPlan(1, None)
-        room = 0.0
         for k in range(1, self.max_detect_every + 1):
             room = self.budget_ms - self.detect_ms / k - self.other_ms
             n = math.floor(room / self.crop_ms) if self.crop_ms > 0 else persons
