@@ -58,10 +58,14 @@ def score(set_name: str, tracker: str, scenes, reports, ms: float) -> dict:
 def run_set(set_name: str, seeds, tracker: str, options: dict | None = None, scenes=None) -> dict:
     """Run ``tracker`` on every scene of a set; pooled scores and the mean ms per frame."""
     scenes = scenes if scenes is not None else [SCENE_SETS[set_name](s) for s in seeds]
-    fps = SET_FPS.get(set_name, 10.0)
+    reports, ms = run_reports(tracker, scenes, SET_FPS.get(set_name, 10.0), options)
+    return score(set_name, tracker, scenes, reports, ms)
+
+
+def run_reports(tracker: str, scenes, fps: float, options: dict | None = None) -> tuple[list, float]:
+    """(per scene, the tracker's reports of every frame; mean ms per frame) of a fresh tracker per scene."""
     if tracker.startswith("boxmot-"):
-        reports, ms = boxmot_peers.run_peer(tracker, scenes, fps)
-        return score(set_name, tracker, scenes, reports, ms)
+        return boxmot_peers.run_peer(tracker, scenes, fps)
     reports, seconds, frames = [], 0.0, 0
     for scene in scenes:
         opts = dict(options or {})
@@ -75,7 +79,7 @@ def run_set(set_name: str, seeds, tracker: str, options: dict | None = None, sce
         seconds += time.perf_counter() - t0
         frames += len(scene.detections)
         reports.append(rep)
-    return score(set_name, tracker, scenes, reports, 1000.0 * seconds / max(frames, 1))
+    return reports, 1000.0 * seconds / max(frames, 1)
 
 
 DEFAULT_TRACKERS = ("ours", "bytetrack", *boxmot_peers.PEERS)

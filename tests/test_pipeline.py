@@ -288,6 +288,16 @@ def test_every_third_frame_schedule_by_hand(hoe_model_tiny, tmp_path):
     assert all(p.smoothed_deg is not None and p.smoothed_std_deg is not None for r in results for p in r.persons)
 
 
+def test_tracker_settings_reach_the_tracker_and_recovery_is_off_by_default(hoe_model_tiny, tmp_path):
+    boxes = boxes_file(tmp_path, {})
+    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(fps=15), warn_untrained=False)
+    assert pipe.tracker.config.recover_max_misses == 0 and pipe.tracker.config.frame_rate == 15
+    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(recover_max_misses=10, max_misses=7), warn_untrained=False)
+    assert (pipe.tracker.config.recover_max_misses, pipe.tracker.config.max_misses) == (10, 7)
+    with pytest.raises(HoeError, match="recover_max_misses must be >= 0"):
+        Pipeline(hoe_model_tiny, boxes, config=cfg(recover_max_misses=-1), warn_untrained=False)
+
+
 def test_a_person_source_must_offer_the_protocol(hoe_model_tiny):
     with pytest.raises(HoeError, match="PersonSource"):
         Pipeline(hoe_model_tiny, lambda frame: None, config=cfg(), warn_untrained=False)

@@ -111,7 +111,8 @@ class TrackerConfig:
     #   from a track matched on the frame before only with clearly more overlap (a ghost left behind does not);
     #   the value at 30 fps and above, scaled by frame_rate / 30 below (lost_penalty)
     max_misses: int = 20  # a track with more consecutive frames than this without a match is removed
-    recover_max_misses: int = 10  # recovery stage: tracks unmatched for fewer frames than this; 0 = off
+    recover_max_misses: int = 0  # recovery stage: tracks unmatched for fewer frames than this (10 before issue 26
+    #   round 4; off: wrong on a third to a half of its matches among real walkers, docs/tracking.md); 0 = off
     recover_motion: bool = True  # recovery near the path last box -> prediction (False: near the last box)
     recover_dist: float = 0.2  # recovery gate: centre distance over the mean box height
     recover_height_ratio: float = 2.0  # recovery: the two heights may differ by at most this factor

@@ -156,7 +156,8 @@ def narrow_walker_file(tmp_path):
 def test_cli_report_and_json(tmp_path, capsys):
     boxes = narrow_walker_file(tmp_path)
     out = tmp_path / "r.json"
-    assert main(["--boxes", boxes, "--json", str(out), "--pairs"]) == 0
+    # with the recovery stage (an option since issue 26's fourth round) the walker keeps its id
+    assert main(["--boxes", boxes, "--json", str(out), "--pairs", "--opt", "recover_max_misses=10"]) == 0
     text = capsys.readouterr().out
     assert "unique ids 2" in text and "fragmentations (gap <= 10 frames, <= 40 px): 0" in text
     r = json.loads(out.read_text())

@@ -5,6 +5,9 @@ tracker before it (main at c8f8b49).
   detection of somebody walking through that spot from that walker's own track, which matched on the frame
   before. The per-switch diagnosis of the crowd scenes at 30 fps (``python -m bench.track_diagnose``) found
   this as the largest group of our extra switches: two ids taking turns on one person, frame after frame.
+
+Fourth round (real pedestrian trajectories, ETH/UCY): the recovery stage is off by default; the last test
+is the group case it got wrong.
 """
 from __future__ import annotations
 
@@ -64,8 +67,9 @@ def test_recovery_takes_no_part_hypothesis_inside_another_persons_box():
     it (the prediction moved on). Stage 4 on main took it for A as A's upper part (completed centre on A's
     last centre: distance 0), the part hypothesis stage 2 already refuses in a crowd. Now stage 4 applies the
     same crowd rule: as a full box its centre (120, 130) lies 30 px off A's path (last centre (120, 160) ->
-    prediction, about (150, 160)), 30 / 90 mean heights = 0.33 > recover_dist 0.2, so A stays lost."""
-    trk = Tracker(frame_rate=10)
+    prediction, about (150, 160)), 30 / 90 mean heights = 0.33 > recover_dist 0.2, so A stays lost. (The recovery
+    stage is an option since round 4: on here.)"""
+    trk = Tracker(frame_rate=10, recover_max_misses=10)
     b = [112.0, 90.0, 162.0, 230.0]
     for f in range(8):
         x = 100.0 - 6.0 * (7 - f)
@@ -77,7 +81,7 @@ def test_recovery_takes_no_part_hypothesis_inside_another_persons_box():
     assert [t.id for t in out] == [2]
     assert all(stage != "recovery" for _, _, stage, _ in trk.last_matches)
     # the same box with B gone is no longer ambiguous: A is found again as its upper part, in stage 4
-    trk = Tracker(frame_rate=10)
+    trk = Tracker(frame_rate=10, recover_max_misses=10)
     for f in range(8):
         x = 100.0 - 6.0 * (7 - f)
         step(trk, [[x, 100.0, x + 40.0, 220.0]])
@@ -86,3 +90,31 @@ def test_recovery_takes_no_part_hypothesis_inside_another_persons_box():
     out = step(trk, [[100.0, 100.0, 140.0, 160.0]])
     assert [t.id for t in out] == [1]
     assert trk.last_matches == [(1, 0, "recovery", 1)]
+
+
+def test_a_neighbour_seen_while_the_person_is_hidden_does_not_take_the_id():
+    """Issue 26, fourth round (real trajectories: people walk in groups). A (40 x 100) walks right at 4 px a
+    frame, seen alone for 10 frames (B, beside it, hidden behind it). For frames 10-12 A is hidden and B is
+    seen instead, 18 px ahead of A: B's box against A's prediction has IoU (40 - 18) / (40 + 18) = 0.379,
+    fused with B's partial-view score 0.5: 0.19 < the 0.2 gate, so stage 2 rightly refuses it; but its centre
+    lies 18 px = 0.18 heights off A's path, inside the recovery gate of 0.2, and the recovery stage (on by
+    default before this round) gave A's id to B; when A came back at frame 13 it started a new id: a swap.
+    Now recovery is off by default (on real walkers a third to a half of its matches were someone else, in
+    docs/tracking.md): A stays lost for three frames and is found again in stage 2 at frame 13; B gets its
+    own id once it is seen at a birth score (0.8)."""
+    def run(**kw):
+        trk = Tracker(frame_rate=10, **kw)
+        seen = []
+        for f in range(20):
+            a = box(100.0 + 4 * f)
+            b = box(a[0] + 18.0)
+            frame = [(a, 0.9)] if f < 10 else ([(b, 0.5)] if f < 13 else [(a, 0.9), (b, 0.8)])
+            out = trk.update(Detections(np.array([x for x, _ in frame], np.float32),
+                                        np.array([s for _, s in frame], np.float32)))
+            seen += [(f, t.id, "A" if abs(t.box[0] - a[0]) < 1 else "B") for t in out]
+        return seen
+    new = run()
+    assert {(i, who) for _, i, who in new} == {(1, "A"), (2, "B")}
+    assert [f for f, i, _ in new if i == 1] == list(range(1, 10)) + list(range(13, 20))
+    old = run(recover_max_misses=10)
+    assert (10, 1, "B") in old and (14, 2, "A") in old  # the swap the old default made

@@ -11,6 +11,7 @@ from runtime.track.tracker import Tracker
 from runtime.types import Detections
 
 P = [[0.0, 0.0, 40.0, 100.0]]  # a predicted full body, 40 x 100
+RECOVERY = {"recover_max_misses": 10}  # the recovery stage on (off by default since issue 26, round 4)
 
 
 def dets(boxes, scores=None):
@@ -70,9 +71,9 @@ def test_upper_body_behind_a_wall_keeps_the_id_and_the_prediction_keeps_its_heig
     # without the part hypothesis the first partial frame is unmatched: the recovery stage's distance from
     # the box centre (120 + 4f, 67.5) to the track's path is 32.5 px over the mean height 67.5 = 0.48 > 0.4.
     # With a looser recovery gate (0.5) the id survives, but the filter learns the 35 px box and shrinks
-    for kw in ({"recover_max_misses": 0}, {}):
+    for kw in ({}, RECOVERY):
         assert walk(Tracker(part_aware=False, **kw), 10, upper)[6] == []
-    tr = Tracker(part_aware=False, recover_dist=0.5)
+    tr = Tracker(part_aware=False, recover_dist=0.5, **RECOVERY)
     assert walk(tr, 10, upper)[6:] == [[1]] * 4
     box = tr.propagate()[0].box
     assert box[3] - box[1] < 60.0
@@ -114,7 +115,7 @@ def test_recovery_does_not_hand_a_walking_track_to_someone_behind_it():
     assert old[0, 0] == pytest.approx(30 / 100)
 
     def run(**kw):
-        tr = Tracker(**kw)
+        tr = Tracker(**RECOVERY, **kw)
         for f in range(10):
             tr.update(dets([[100 + 12 * f, 50, 140 + 12 * f, 150]]))
         for f in range(4):
@@ -128,7 +129,7 @@ def test_a_standing_track_is_recovered_all_around_its_last_box():
     # a person who stood still (no path) and reappears 15 px to the left: within the 0.2-height gate, same
     # id; 30 px away passes the 0.4 gate that background-subtraction boxes need (issue 15), not the default
     def run(x, **kw):
-        tr = Tracker(**kw)
+        tr = Tracker(**RECOVERY, **kw)
         for f in range(6):
             tr.update(dets([[200, 50, 240, 150]]))
         for f in range(3):

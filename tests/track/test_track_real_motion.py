@@ -58,8 +58,11 @@ def test_stop_and_go_behind_an_occluder_at_30_fps_keeps_the_id():
             x += 2.5
         xs.append(x)
     frames = [[box(xs[f])] if not 40 <= f < 55 else [] for f in range(120)]  # hidden the first 15 of them
-    reports = run(frames, frame_rate=30)
+    # the recovery stage (an option since issue 26's fourth round) finds the person standing on the coasted
+    # path; without it the prediction has walked on 15 x 2.5 = 37.5 px (IoU 0.03): a new id
+    reports = run(frames, frame_rate=30, recover_max_misses=10)
     assert ids(reports) == {1}
+    assert ids(run(frames, frame_rate=30)) == {1, 2}
     assert all(len(r) == 1 for f, r in enumerate(reports) if f >= 56)  # found again and followed on
 
 

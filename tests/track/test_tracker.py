@@ -202,10 +202,12 @@ def test_propagate_counts_misses_and_ends_tracks():
 
 # ---------------------------------------------------------------- recovery stage and coasting bound
 
-# the tracker before issue 15 (bench.tracking.peers.BEFORE), and that without its recovery stage and coast bound
+# the tracker before issue 15 (bench.tracking.peers.BEFORE), and that without its recovery stage and coast bound;
+# RECOVERY: the recovery stage on (an option, off by default since issue 26's fourth round)
 BEFORE = dict(min_hits=1, birth_margin=0.0, match_iou=0.3, fuse_score=False, part_aware=False,
-              recover_motion=False, reliable_rate=0.0, max_misses=30, recover_dist=0.5)
+              recover_motion=False, reliable_rate=0.0, max_misses=30, recover_dist=0.5, recover_max_misses=10)
 PLAIN = dict(BEFORE, recover_max_misses=0, max_coast=float("inf"))
+RECOVERY = dict(recover_max_misses=10)
 
 
 def test_recovery_cost_hand_values():
@@ -248,8 +250,8 @@ def narrow_walker_ids(**kw) -> list[int]:
 def test_narrow_distant_box_lost_three_frames_keeps_its_id():
     # while lost, the coast carries the predicted box 4 x 3 = 12 px right of the spot: IoU of two 14 px
     # wide boxes 12 px apart is 2/26 < 0.3, so the IoU stages cannot match it; the last matched box can
-    assert set(narrow_walker_ids()) == {1}
-    assert set(narrow_walker_ids(**PLAIN)) == {1, 2}  # the plain two-stage tracker gives a new id
+    assert set(narrow_walker_ids(**RECOVERY)) == {1}
+    assert set(narrow_walker_ids()) == set(narrow_walker_ids(**PLAIN)) == {1, 2}  # two-stage: a new id  # the plain two-stage tracker gives a new id
 
 
 def test_box_that_changes_width_abruptly_keeps_its_id():
@@ -269,7 +271,7 @@ def test_box_that_changes_width_abruptly_keeps_its_id():
 def test_recovery_does_not_take_a_far_new_person():
     # A is lost for 3 frames; a different person appears 60 px (0.6 heights) beside A's last box, not
     # overlapping it: a new id (the old rule and the motion rule agree: A stood still)
-    for kw in ({}, BEFORE):
+    for kw in (RECOVERY, BEFORE):
         tr = T(**kw)
         for f in range(5):
             tr.update(dets([box(100, 100)]))
@@ -282,7 +284,7 @@ def test_recovery_never_steals_a_neighbours_detection():
     # A and B walk side by side 45 px apart (0.45 heights, inside the recovery gate). A is hidden for
     # 4 frames; B's detection stays B's (it matches B's prediction first) and A gets its id back.
     rng = np.random.default_rng(2)
-    tr = T()
+    tr = T(**RECOVERY)
     for f in range(20):
         truth = {"A": box(100 + 4 * f, 100), "B": box(145 + 4 * f, 100)}
         if 8 <= f <= 11:
@@ -301,7 +303,7 @@ def test_merged_blob_that_splits_keeps_both_ids():
     # at the split the leftover detection returns to it instead of starting a new id. The split lands 0.25
     # heights from the lost track's path: background-subtraction input needs recover_dist 0.4 (docs/tracking.md).
     def run(**kw):
-        tr = T(**{"recover_dist": 0.4, **kw})
+        tr = T(**{"recover_dist": 0.4, **RECOVERY, **kw})
         seen = {"A": set(), "B": set()}
         for f in range(16):
             a, b = box(100 + 3 * f, 100), box(150 + 3 * f, 104)
@@ -339,7 +341,7 @@ def test_a_lost_tracks_coast_stays_near_its_last_box():
 def test_recovery_bridges_a_splice_in_the_video():
     # the footage jumps: every person is 15 px (0.15 heights) from where they were, beyond the IoU gate
     # for these 20 px wide boxes, and keeps walking from there
-    tr = T()
+    tr = T(**RECOVERY)
     for f in range(6):
         tr.update(dets([box(100 + f, 100, w=20), box(300 - f, 140, w=20)]))
     out = tr.update(dets([box(121, 100, w=20), box(280, 140, w=20)]))
