@@ -251,7 +251,7 @@ def test_narrow_distant_box_lost_three_frames_keeps_its_id():
     # while lost, the coast carries the predicted box 4 x 3 = 12 px right of the spot: IoU of two 14 px
     # wide boxes 12 px apart is 2/26 < 0.3, so the IoU stages cannot match it; the last matched box can
     assert set(narrow_walker_ids(**RECOVERY)) == {1}
-    assert set(narrow_walker_ids()) == set(narrow_walker_ids(**PLAIN)) == {1, 2}  # two-stage: a new id  # the plain two-stage tracker gives a new id
+    assert set(narrow_walker_ids()) == set(narrow_walker_ids(**PLAIN)) == {1, 2}  # a new id
 
 
 def test_box_that_changes_width_abruptly_keeps_its_id():
