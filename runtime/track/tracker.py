@@ -22,7 +22,7 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 2. high detections against the confirmed and lost tracks: Hungarian on 1 - score * sim (ByteTrack's
    score fusion) with ``sim`` the part-aware similarity of the predicted full-body box and the detection
    (an upper-body, legs or edge-cut box matches the matching part of the prediction), gated at
-   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost`` (scaled below 30 fps), so
+   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost``, so
    in a contest of more tracks than detections a track matched on the frame before keeps its person unless
    the lost one overlaps clearly better (a lost track left where its person was last seen no longer takes a
    passer-by's box);
@@ -109,7 +109,7 @@ class TrackerConfig:
     #   confirmed track's prediction (a person half hidden by another is ambiguous between the two); 1 = off
     lost_cost: float = 0.2  # first stage: added to a lost track's cost (not its gate), so it takes a detection
     #   from a track matched on the frame before only with clearly more overlap (a ghost left behind does not);
-    #   the value at 30 fps and above, scaled by frame_rate / 30 below (lost_penalty)
+    #   the same at every frame rate (scaled by frame_rate / 30 below 30 fps before issue 26's fourth round)
     max_misses: int = 20  # a track with more consecutive frames than this without a match is removed
     recover_max_misses: int = 0  # recovery stage: tracks unmatched for fewer frames than this (10 before issue 26
     #   round 4; off: wrong on a third to a half of its matches among real walkers, docs/tracking.md); 0 = off
@@ -156,8 +156,8 @@ class TrackerConfig:
 
     @property
     def lost_penalty(self) -> float:
-        """``lost_cost`` at this frame rate: in full from 30 fps, in proportion below (docs/tracking.md)."""
-        return self.lost_cost * min(1.0, self.frame_rate / 30.0)
+        """The first stage's extra cost of a lost track: ``lost_cost`` at any frame rate (docs/tracking.md)."""
+        return self.lost_cost
 
     @classmethod
     def field_names(cls) -> list[str]:

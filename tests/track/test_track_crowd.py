@@ -53,9 +53,30 @@ def test_a_ghost_does_not_take_a_walker_passing_through_it():
     assert set(a_ids) == {a_ids[0]}
 
 
-def test_the_lost_cost_is_full_from_30_fps_and_in_proportion_below():
-    for fps, want in ((30, 0.2), (60, 0.2), (15, 0.1), (10, 0.2 / 3)):
-        assert abs(Tracker(frame_rate=fps).config.lost_penalty - want) < 1e-12
+def test_a_ghost_does_not_take_a_walker_at_10_fps_either():
+    """The case above at 10 fps (A at 3 px a frame, at B's spot on frame 36, B lost 16 frames: within the 2 s
+    budget). The same costs: ghost 0.152 + lost cost, A 0.264. Until issue 26's fourth round the lost cost
+    fell with the frame rate, 0.2 * 10 / 30 = 0.067 at 10 fps, and the ghost won (0.219 < 0.264): on real
+    pedestrian trajectories at 10 fps that scaling cost a fifth of our ID switches (docs/tracking.md). Now
+    it is 0.2 at every rate: 0.352, A keeps its id."""
+    def a_ids(**kw):
+        trk = Tracker(frame_rate=10, **kw)
+        out_ids = []
+        for f in range(50):
+            boxes = [box(300.0)] if f == 36 else [box(196.0 + 3.0 * f)]  # A at 304 in truth on frame 36
+            if f < 20:
+                boxes.append(box(300.0, y=103.0))
+            out = step(trk, boxes)
+            out_ids += [t.id for t in out if t.box[1] == 100.0] if f >= 2 else []
+        return out_ids
+    assert set(a_ids()) == {1}
+    assert set(a_ids(lost_cost=0.2 / 3)) == {1, 2}  # the old penalty at 10 fps: the ghost (B's id 2) took
+    #   A's box
+
+
+def test_the_lost_cost_is_the_same_at_every_frame_rate():
+    for fps in (5, 10, 15, 30, 60):
+        assert Tracker(frame_rate=fps).config.lost_penalty == 0.2
     assert Tracker(lost_cost=0, frame_rate=30).config.lost_penalty == 0.0
 
 
