@@ -83,13 +83,17 @@ def test_shipped_demo_writes_every_output(shipped_run):
     records = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     assert len(records) == len(gt) > 100
     # the clip's own boxes drive the tracker: every visible frame has the person, except the first frame of
-    # each new track (a track is reported from its second detection, docs/tracking.md)
+    # each new track (a track is reported from its second detection, docs/tracking.md) and slivers under 8 px
+    # wide at the pillar's edges (1-7 px of a 40 px figure: no stage matches them to the full-body prediction
+    # since the recovery stage is off by default, docs/tracking.md)
     first_seen = {}
     for r in records:
         for p in r["persons"]:
             first_seen.setdefault(p["id"], r["frame"])
     missing = {g["frame"] for g in gt if g["box"] is not None} - {r["frame"] for r in records if r["persons"]}
-    assert missing == {f - 1 for f in first_seen.values()}
+    slivers = {g["frame"] for g in gt if g["box"] is not None and g["box"][2] - g["box"][0] < 8}
+    assert missing - slivers == {f - 1 for f in first_seen.values()}
+    assert len(missing & slivers) <= 4 and len(first_seen) <= 2
     cap = cv2.VideoCapture(str(out / "annotated.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == len(gt)
     cap.release()
