@@ -145,6 +145,27 @@ def test_round_robin_flag_through_the_cli(small_video, hoe_model_tiny, tmp_path)
         assert estimated == [(r["frame"] - 1) % 3 + 1]
 
 
+def test_track_recovery_flag_turns_the_recovery_stage_on(small_video, hoe_model_tiny, tmp_path):
+    # a narrow person (14 x 45 px) walks right 3 px a frame for 10 frames, stops, is undetected on frames
+    # 10-12 and is seen again standing there: the coasted prediction walked on about 12 px (IoU 2/26), so
+    # without the recovery stage (the default, docs/tracking.md) it comes back under a new id (the case of
+    # tests/track/test_tracker.py's narrow walker); --track-recovery keeps its id
+    frames = []
+    for f in range(20):
+        x = 100 + 3 * min(f, 9)
+        frames.append([] if 10 <= f <= 12 else [[x, 80, x + 14, 125]])
+    boxes = tmp_path / "b.jsonl"
+    boxes.write_text("".join(json.dumps({"frame": i, "boxes": b}) + "\n" for i, b in enumerate(frames)))
+    ids = {}
+    for flag in ((), ("--track-recovery",)):
+        out = tmp_path / f"o{len(flag)}.jsonl"
+        proc = run_cli("--video", small_video, "--boxes", boxes, "--model", hoe_model_tiny, "--output-json", out,
+                       "--max-frames", 20, "--quiet", *flag)
+        assert proc.returncode == 0, proc.stderr
+        ids[flag] = {p["id"] for r in read_jsonl(out) for p in r["persons"]}
+    assert ids[()] == {1, 2} and ids[("--track-recovery",)] == {1}
+
+
 # ------------------------------------------------------------------------------------------ broken stream
 
 

@@ -110,7 +110,8 @@ class TrackerConfig:
     lost_cost: float = 0.2  # first stage: added to a lost track's cost (not its gate), so it takes a detection
     #   from a track matched on the frame before only with clearly more overlap (a ghost left behind does not);
     #   the same at every frame rate (scaled by frame_rate / 30 below 30 fps before issue 26's fourth round)
-    max_misses: int = 20  # a track with more consecutive frames than this without a match is removed
+    max_misses: int = 13  # a track with more consecutive frames than this without a match is removed (1.3 s,
+    #   BoT-SORT's budget; 20 before issue 26's fourth round: real walkers, docs/tracking.md)
     recover_max_misses: int = 0  # recovery stage: tracks unmatched for fewer frames than this (10 before issue 26
     #   round 4; off: wrong on a third to a half of its matches among real walkers, docs/tracking.md); 0 = off
     recover_motion: bool = True  # recovery near the path last box -> prediction (False: near the last box)

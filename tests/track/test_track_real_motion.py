@@ -9,6 +9,9 @@ run against it (``Tracker()``, it has no ``frame_rate``) they give ids {1, 2} in
   stopped; its prediction walked on 37 px (no overlap with a 40 px wide box) and the 10-frame recovery window
   (0.33 s at 30 fps) had closed: a new id.
 
+(Fourth round: the lost budget is 13 frames at 10 fps, 1.3 s, and the recovery stage is off by default:
+the stop-and-go case needs ``recover_max_misses=10``; the 1.2 s occlusion still fits.)
+
 The others check the two OC-SORT ideas borrowed here against values computed by hand: the re-update after
 a gap (the filter's velocity is that of the straight path between the two observations) and the
 direction-consistency term.
@@ -47,7 +50,7 @@ def ids(reports) -> set[int]:
 def test_long_occlusion_at_30_fps_keeps_the_id():
     frames = [[box(100 + 1.0 * f)] if not 30 <= f < 66 else [] for f in range(100)]
     assert ids(run(frames, frame_rate=30)) == {1}
-    # the same occlusion at 10 fps is 3.6 s, past the 2 s budget: a new id is right there
+    # the same occlusion at 10 fps is 3.6 s, past the 1.3 s budget: a new id is right there
     assert ids(run(frames, frame_rate=10)) == {1, 2}
 
 
@@ -68,7 +71,7 @@ def test_stop_and_go_behind_an_occluder_at_30_fps_keeps_the_id():
 
 def test_frame_rate_scales_the_budgets_and_is_validated():
     c = Tracker(frame_rate=25).config
-    assert c.rate_scale == 2.5 and c.max_misses * c.rate_scale == 50
+    assert c.rate_scale == 2.5 and c.max_misses * c.rate_scale == 32.5  # 1.3 s at 25 fps
     for bad in (0, -5, float("nan"), float("inf")):
         with pytest.raises(HoeError, match="frame_rate"):
             Tracker(frame_rate=bad)
