@@ -119,9 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="detections scoring at least this continue tracks first (ByteTrack's high set; default "
                         f"0.5); a new track needs this + {birth:g} (0.7 by default), docs/tracking.md")
     p.add_argument("--track-recovery", action="store_true",
-                   help="the tracker's recovery stage (off by default: among real walkers it hands ids to "
-                        "neighbours): for background-subtraction boxes and sparse scenes with pillars, "
-                        "docs/tracking.md")
+                   help="the tracker's recovery stage, 1 s, gate 0.4 box heights (off by default: among real "
+                        "walkers it hands ids to neighbours): for background-subtraction boxes and sparse scenes "
+                        "with pillars, docs/tracking.md")
     p.add_argument("--fps", type=float, help="frame rate of an image folder or camera (timestamps, filter dt)")
     p.add_argument("--prefetch", action="store_true",
                    help="decode video frames on a reader thread ahead of inference (a camera always uses one "
@@ -257,7 +257,8 @@ def run(args, json_stream=None) -> int:
         try:  # a value PipelineConfig refuses came from an option: a usage error
             config = PipelineConfig(**{f: getattr(args, d) for d, f in PIPELINE_OPTIONS.items()},
                                     low_score_thr=min(0.1, args.score_thr), fps=info.fps,
-                                    recover_max_misses=10 if args.track_recovery else None)
+                                    recover_max_misses=10 if args.track_recovery else None,
+                                    recover_dist=0.4 if args.track_recovery else None)
         except UsageError:
             raise
         except HoeError as e:

@@ -96,7 +96,9 @@ class PipelineConfig:
     max_misses: int | None = None  # frames a lost track survives without a detection; None: tracker default
     min_hits: int | None = None  # matches before a new track is confirmed and gets its ID; None: default (2)
     recover_max_misses: int | None = None  # the tracker's recovery stage for tracks lost fewer frames than this
-    #   (sparse scenes with pillars: 10); None: the default, off (docs/tracking.md, stage 4)
+    #   (background-subtraction boxes, sparse scenes with pillars: 10); None: the default, off (docs/tracking.md)
+    recover_dist: float | None = None  # its gate in box heights; None: the tracker's 0.2 (background-subtraction
+    #   boxes: 0.4, docs/tracking.md)
     kalman_meas_std_deg: float = 10.0  # heading measurement noise at confidence 1 (grows as 1/conf)
     kalman_accel_std_deg: float = 200.0  # white angular acceleration (deg/s^2): how fast a person may turn
     kalman_gate_chi2: float | None = None  # e.g. 3.84: damp single-frame flips; None: off ("kalman": 6.63)
@@ -155,7 +157,8 @@ class Pipeline:
         self.source: PersonSource = detector
         self.robot = robot  # the robot-frame stage (camera geometry, follow target), when given
         overrides = {k: v for k, v in (("match_iou", c.match_iou), ("max_misses", c.max_misses),
-                                       ("min_hits", c.min_hits), ("recover_max_misses", c.recover_max_misses))
+                                       ("min_hits", c.min_hits), ("recover_max_misses", c.recover_max_misses),
+                                       ("recover_dist", c.recover_dist))
                      if v is not None}
         self.tracker = Tracker(TrackerConfig(high_thr=c.score_thr, low_thr=c.low_score_thr, frame_rate=c.fps),
                                **overrides)

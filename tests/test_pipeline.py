@@ -292,8 +292,10 @@ def test_tracker_settings_reach_the_tracker_and_recovery_is_off_by_default(hoe_m
     boxes = boxes_file(tmp_path, {})
     pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(fps=15), warn_untrained=False)
     assert pipe.tracker.config.recover_max_misses == 0 and pipe.tracker.config.frame_rate == 15
-    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(recover_max_misses=10, max_misses=7), warn_untrained=False)
-    assert (pipe.tracker.config.recover_max_misses, pipe.tracker.config.max_misses) == (10, 7)
+    pipe = Pipeline(hoe_model_tiny, boxes, config=cfg(recover_max_misses=10, recover_dist=0.4, max_misses=7),
+                    warn_untrained=False)
+    t = pipe.tracker.config
+    assert (t.recover_max_misses, t.recover_dist, t.max_misses) == (10, 0.4, 7)
     with pytest.raises(HoeError, match="recover_max_misses must be >= 0"):
         Pipeline(hoe_model_tiny, boxes, config=cfg(recover_max_misses=-1), warn_untrained=False)
 
