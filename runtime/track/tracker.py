@@ -29,7 +29,8 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 3. low detections against the tracks still unmatched (reliable lost ones too: this re-finds people
    coming out of an occlusion at a low score), part-aware similarity without fusion, gated at
    ``low_match_iou``;
-4. recovery: tracks with an id, still unmatched and unmatched for fewer than ``recover_max_misses``
+4. recovery (off by default, ``recover_max_misses`` 0: among real walkers it handed ids to neighbours; on for
+   background-subtraction boxes): tracks with an id, still unmatched and unmatched for fewer than ``recover_max_misses``
    frames, against the high detections left, by motion consistency: the detection must lie near the path
    from the track's last matched box to its coasted prediction (a narrow distant person whose prediction
    drifted off, a blob that changed width, a person who stopped behind an occluder); a detection mostly
