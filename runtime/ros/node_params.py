@@ -46,6 +46,8 @@ PARAMETERS: dict[str, tuple[object, str]] = {
                                            "follow:N (hoe-infer --hoe-schedule)"),
     "target_fps": (0.0, "frame budget: detector rate and HOE crops chosen to keep this frame rate (0 = off; "
                         "hoe-infer --target-fps)"),
+    "track_recovery": (False, "the tracker's recovery stage, 1 s, gate 0.4 heights: for background-subtraction boxes "
+                              "and sparse scenes with pillars (hoe-infer --track-recovery)"),
     "kalman_meas_std_deg": (10.0, "heading measurement noise at confidence 1, degrees"),
     "kalman_accel_std_deg": (200.0, "how fast a person may turn: white angular acceleration, deg/s^2"),
     "kalman_gate_chi2": (0.0, "damp single-frame front/back flips at this chi-square (e.g. 3.84; 0 = off)"),
@@ -186,7 +188,9 @@ def read_parameters(node) -> NodeSettings:
                                 gate_window=v["gate_window"], kalman_meas_std_deg=v["kalman_meas_std_deg"],
                                 kalman_accel_std_deg=v["kalman_accel_std_deg"],
                                 kalman_gate_chi2=v["kalman_gate_chi2"] or None, temporal=v["temporal"],
-                                hoe_schedule=v["hoe_schedule"], target_fps=v["target_fps"] or None)
+                                hoe_schedule=v["hoe_schedule"], target_fps=v["target_fps"] or None,
+                                recover_max_misses=10 if v["track_recovery"] else None,
+                                recover_dist=0.4 if v["track_recovery"] else None)
     except HoeError as e:
         text = param_message(str(e)).replace("HOE schedule", "hoe_schedule")
         raise HoeError(f"parameter refused: {text}") from None

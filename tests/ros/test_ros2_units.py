@@ -153,9 +153,12 @@ def test_parameters_build_the_pipeline_config_hoe_infer_would(tmp_path):
     assert not s.mount_given and robot_stage(s, None) is None
     # hoe-infer's defaults: the grid filter, every person on every frame, no frame budget
     assert (c.temporal, c.hoe_schedule, c.target_fps) == ("grid", "all", None)
+    assert (c.recover_max_misses, c.recover_dist) == (None, None)  # the tracker's defaults: recovery off
     s2 = read_parameters(StaticParameters({"model": "m.onnx", "boxes_file": str(write_boxes(tmp_path)),
-                                           "temporal": "paper", "hoe_schedule": "all", "target_fps": 25.0}))
+                                           "temporal": "paper", "hoe_schedule": "all", "target_fps": 25.0,
+                                           "track_recovery": True}))
     assert (s2.config.temporal, s2.config.hoe_schedule, s2.config.target_fps) == ("paper", "all", 25.0)
+    assert (s2.config.recover_max_misses, s2.config.recover_dist) == (10, 0.4)  # hoe-infer --track-recovery
 
 
 def write_boxes(tmp_path):
