@@ -224,6 +224,7 @@ def run(args, json_stream=None) -> int:
     from runtime.pipeline import Pipeline, PipelineConfig
     from runtime.progress import ProgressLine
     from runtime.stream import StopFlag, StopSignals, run_stream
+    from runtime.track.tracker import RECOVERY_ON
 
     # OpenCV: errors only (its own warnings duplicate the messages below)
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
@@ -257,8 +258,7 @@ def run(args, json_stream=None) -> int:
         try:  # a value PipelineConfig refuses came from an option: a usage error
             config = PipelineConfig(**{f: getattr(args, d) for d, f in PIPELINE_OPTIONS.items()},
                                     low_score_thr=min(0.1, args.score_thr), fps=info.fps,
-                                    recover_max_misses=10 if args.track_recovery else None,
-                                    recover_dist=0.4 if args.track_recovery else None)
+                                    **(RECOVERY_ON if args.track_recovery else {}))
         except UsageError:
             raise
         except HoeError as e:

@@ -23,6 +23,7 @@ from types import SimpleNamespace
 
 from runtime.errors import HoeError
 from runtime.hoe import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL, DEVICES
+from runtime.track import RECOVERY_ON
 
 # name: (default, description). The type is the default's (bool, int, float, str, list of float).
 PARAMETERS: dict[str, tuple[object, str]] = {
@@ -189,8 +190,7 @@ def read_parameters(node) -> NodeSettings:
                                 kalman_accel_std_deg=v["kalman_accel_std_deg"],
                                 kalman_gate_chi2=v["kalman_gate_chi2"] or None, temporal=v["temporal"],
                                 hoe_schedule=v["hoe_schedule"], target_fps=v["target_fps"] or None,
-                                recover_max_misses=10 if v["track_recovery"] else None,
-                                recover_dist=0.4 if v["track_recovery"] else None)
+                                **(RECOVERY_ON if v["track_recovery"] else {}))
     except HoeError as e:
         text = param_message(str(e)).replace("HOE schedule", "hoe_schedule")
         raise HoeError(f"parameter refused: {text}") from None

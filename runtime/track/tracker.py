@@ -75,6 +75,9 @@ from runtime.track.cost import (
 )
 from runtime.types import Detections, Track
 
+# the recovery stage as hoe-infer --track-recovery and hoe-ros2's track_recovery turn it on: 1 s, a 0.4-height gate
+# (background-subtraction boxes need the wider gate: docs/tracking.md, recover_dist)
+RECOVERY_ON = {"recover_max_misses": 10, "recover_dist": 0.4}
 STAGES = ("high", "low", "recovery", "tentative")  # stages 2-5 of update, as Tracker.last_matches names them
 
 
