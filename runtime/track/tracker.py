@@ -22,19 +22,19 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 2. high detections against the confirmed and lost tracks: Hungarian on 1 - score * sim (ByteTrack's
    score fusion) with ``sim`` the part-aware similarity of the predicted full-body box and the detection
    (an upper-body, legs or edge-cut box matches the matching part of the prediction), gated at
-   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost``, so
-   in a contest of more tracks than detections a track matched on the frame before keeps its person unless
-   the lost one overlaps clearly better (a lost track left where its person was last seen no longer takes a
-   passer-by's box);
+   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost``, so in a contest of more
+   tracks than detections a track matched on the frame before keeps its person unless the lost one overlaps
+   clearly better (a lost track left where its person was last seen no longer takes a passer-by's box);
 3. low detections against the tracks still unmatched (reliable lost ones too: this re-finds people
    coming out of an occlusion at a low score), part-aware similarity without fusion, gated at
    ``low_match_iou``;
-4. recovery (off by default, ``recover_max_misses`` 0: among real walkers it handed ids to neighbours; on for
-   background-subtraction boxes): tracks with an id, still unmatched and unmatched for fewer than ``recover_max_misses``
-   frames, against the high detections left, by motion consistency: the detection must lie near the path
-   from the track's last matched box to its coasted prediction (a narrow distant person whose prediction
-   drifted off, a blob that changed width, a person who stopped behind an occluder); a detection mostly
-   inside another confirmed track's prediction is tried as a full box only, as in stage 2;
+4. recovery (off by default, ``recover_max_misses`` 0: among real walkers it handed ids to neighbours;
+   ``RECOVERY_ON`` for background-subtraction boxes): tracks with an id, still unmatched and unmatched for
+   fewer than ``recover_max_misses`` frames, against the high detections left, by motion consistency: the
+   detection must lie near the path from the track's last matched box to its coasted prediction (a narrow
+   distant person whose prediction drifted off, a blob that changed width, a person who stopped behind an
+   occluder); a detection mostly inside another confirmed track's prediction is tried as a full box only, as
+   in stage 2;
 5. tentative tracks against the high detections left (fused IoU >= ``tentative_iou``, as ByteTrack's
    unconfirmed stage): they never take a detection a track with an id could have;
 6. matched tracks are corrected with the detection completed to a full body (a part keeps the track's
@@ -159,11 +159,6 @@ class TrackerConfig:
         """Frames at this frame rate per frame at the 10 fps the frame counts are given for."""
         return self.frame_rate / 10.0
 
-    @property
-    def lost_penalty(self) -> float:
-        """The first stage's extra cost of a lost track: ``lost_cost`` at any frame rate (docs/tracking.md)."""
-        return self.lost_cost
-
     @classmethod
     def field_names(cls) -> list[str]:
         return [f.name for f in fields(cls)]
@@ -230,7 +225,7 @@ class Tracker:
 
         # step 2: high detections against the tracks with an id, part-aware, score-fused
         pool, high = self._match(pool, high, pred, boxes, scores if c.fuse_score else None, c.match_iou,
-                                 matches, direction=c.direction_weight > 0, lost_cost=c.lost_penalty)
+                                 matches, direction=c.direction_weight > 0, lost_cost=c.lost_cost)
         stage_ends = [len(matches)]
         # step 3: low detections against the tracks still unmatched
         second = [i for i in pool if self._tracks[i].state is TrackState.CONFIRMED

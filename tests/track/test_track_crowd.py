@@ -74,12 +74,6 @@ def test_a_ghost_does_not_take_a_walker_at_10_fps_either():
     #   A's box
 
 
-def test_the_lost_cost_is_the_same_at_every_frame_rate():
-    for fps in (5, 10, 15, 30, 60):
-        assert Tracker(frame_rate=fps).config.lost_penalty == 0.2
-    assert Tracker(lost_cost=0, frame_rate=30).config.lost_penalty == 0.0
-
-
 def test_recovery_takes_no_part_hypothesis_inside_another_persons_box():
     """Issue 26, third round. A (40 x 120) walks right at 6 px a frame up to x = 100, then goes unseen for 5
     frames (lost; its prediction coasts on towards x = 130); B (x 112-162, y 90-230) stands beside it and is
