@@ -9,11 +9,13 @@
    the boxes file: what ``hoe-infer --boxes`` runs), keeping per frame and person the estimate (official
    deg, deg_continuous, confidence, the model's distribution), the pipeline's own outputs and the tracker's
    removed ids;
-3. replay: every filter of runtime/hoe/temporal_filters.py on the recorded estimates, with the pipeline's
-   own smoothing step (create a smoother when a track is first reported, update it with the frame's
+3. replay: every filter of runtime/hoe/temporal_filters.py on the recorded estimates, and ``grid+walk``, the
+   grid filter with the walking cue (runtime/robot/walking.py; the clips' camera stands still, so the cue's
+   assumption holds: the ground positions come from the recorded boxes through the clips' camera, 0.6 m up,
+   focal 380 px, level), with the pipeline's own smoothing step (create a smoother when a track is first reported, update it with the frame's
    estimate or coast it, coast the unreported ones, drop the removed ones). Replaying the pipeline's own
-   filter must reproduce its smoothed_deg exactly: checked on every clip recorded with the current filter
-   code (records are cached per model file and keep the code's hash), so the replayed numbers are the
+   filter must reproduce its smoothed_deg exactly (a second run with ``walk_cue`` on checks the grid+walk
+   replay the same way): checked on every clip recorded with the current filter code (records are cached per model file and keep the code's hash), so the replayed numbers are the
    pipeline's;
 4. score: on frames where the figure is visible and reported (the demo's rule: the first person), MAE per
    phase and overall of raw (deg_continuous), gated (the paper's pick) and each filter's smoothed heading
@@ -34,10 +36,24 @@ import numpy as np
 
 from runtime.errors import CommandParser, guarded_main
 from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS, make_smoother
+from runtime.robot.walking import WalkingDirections
 from runtime.metrics import angular_error_deg, format_phase_table, phase_mae_table
 
 DEFAULT_SEEDS = (0, 1, 2, 3, 4, 5)
 FPS_CYCLE = (10.0, 15.0, 30.0)
+WALK = "grid+walk"  # the grid filter with the walking cue (module docstring, step 3)
+REPORTED = (*TEMPORAL_FILTERS, WALK)
+CLIP_FOCAL_PX, CLIP_CAMERA_HEIGHT_M = 380.0, 0.6  # the synthetic clips' camera (export/synthetic/video.py, heading_clips)
+
+
+def clip_robot(frame_hw):
+    """The robot-frame stage of the clips' camera (level, 0.6 m up, focal 380 px, principal point centred)."""
+    from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
+    from runtime.robot.frame import RobotFrame
+
+    h, w = frame_hw
+    intr = CameraIntrinsics(int(w), int(h), CLIP_FOCAL_PX, CLIP_FOCAL_PX, w / 2, h / 2)
+    return RobotFrame(CameraGeometry(intr, CameraMount.from_height_pitch(CLIP_CAMERA_HEIGHT_M)))
 
 
 def clip_dirs(root: Path, seeds, demo: bool) -> list[tuple[str, Path]]:
@@ -69,15 +85,22 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
     from runtime.pipeline import Pipeline, PipelineConfig
 
     key = hashlib.sha256(model.read_bytes()).hexdigest()[:12]
-    code = hashlib.sha256(b"".join((Path(__file__).parent.parent / "runtime" / "hoe" / f).read_bytes()
-                                   for f in ("temporal.py", "temporal_filters.py", "grid_filter.py"))).hexdigest()[:8]
-    cache = clip / f"record-{key}-{temporal}.json"
+    code = hashlib.sha256(b"".join((Path(__file__).parent.parent / "runtime" / f).read_bytes()
+                                   for f in ("hoe/temporal.py", "hoe/temporal_filters.py", "hoe/grid_filter.py",
+                                             "robot/walking.py"))).hexdigest()[:8]
+    walk = bool(config_kw.get("walk_cue"))
+    cache = clip / f"record-{key}-{temporal}{'-walk' if walk else ''}.json"
     if cache.exists():
         rec = json.loads(cache.read_text())
         rec["same_code"] = rec.get("code") == code  # the pipeline's own smoothing is comparable only then
         return rec
     fps = float(json.loads((clip / "gt.json").read_text())["fps"])
+    source = VideoFileSource(_video_of(clip))
+    first = next(iter(source), None)
+    source.close()
+    frame_hw = [int(v) for v in first.image.shape[:2]] if first is not None else [0, 0]
     pipe = Pipeline(model, ExternalBoxes(clip / "boxes.jsonl"), warn_untrained=False,
+                    robot=clip_robot(frame_hw) if walk else None,
                     config=PipelineConfig(fps=fps, temporal=temporal, shared_pool=False, threads=1,
                                           **{"hoe_schedule": "all", **config_kw}))
     meta = pipe.estimator.meta
@@ -92,6 +115,7 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
                 e = pipe.last_estimates.get(p.id)
                 persons.append({"id": p.id, "deg": p.deg, "cont": p.deg_continuous, "conf": p.confidence,
                                 "gated": p.gated_deg, "smoothed": p.smoothed_deg, "std": p.smoothed_std_deg,
+                                "box": [float(v) for v in p.box], "predicted": "box_predicted" in p.flags,
                                 "probs": None if e is None or e.probs is None else
                                 [round(float(v), 7) for v in e.probs]})
             frames.append({"frame": frame.index, "removed": sorted(int(i) for i in pipe.tracker.removed_ids),
@@ -99,32 +123,48 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
     finally:
         source.close()
     rec = {"code": code, "fps": fps, "bins": meta.bins, "bin_offset_deg": meta.bin_offset_deg, "temporal": temporal,
-           "frames": frames, "hoe_s": round(time.perf_counter() - t0, 1)}
+           "walk_cue": walk, "frame_hw": frame_hw, "frames": frames, "hoe_s": round(time.perf_counter() - t0, 1)}
     cache.write_text(json.dumps(rec))
     return {**rec, "same_code": True}
 
 
+def has_boxes(rec: dict) -> bool:
+    """Whether a record keeps the boxes the walking cue is measured from (records of older code do not)."""
+    return "frame_hw" in rec and all("box" in q for fr in rec["frames"] for q in fr["persons"])
+
+
 def replay(rec: dict, kind: str, use=None, **filter_kw) -> list[dict[int, tuple]]:
-    """The pipeline's smoothing step (module docstring, step 3) with filter ``kind`` on a recorded run. Per
-    frame {track id: (raw, gated, smoothed, std)}. ``use(ordinal, track_id)`` -> bool drops the estimates it
-    refuses (a HOE schedule: that person gets no HOE on that frame and coasts)."""
+    """The pipeline's smoothing step (module docstring, step 3) with filter ``kind`` (or ``WALK``) on a recorded
+    run. Per frame {track id: (raw, gated, smoothed, std)}. ``use(ordinal, track_id)`` -> bool drops the
+    estimates it refuses (a HOE schedule: that person gets no HOE on that frame and coasts)."""
     dt = 1.0 / rec["fps"]
+    walking = robot = None
+    if kind == WALK:
+        kind, walking, robot = "grid", WalkingDirections(dt=dt), clip_robot(rec["frame_hw"])
     smoothers: dict = {}
     out = []
     for k, fr in enumerate(rec["frames"]):
         for tid in fr["removed"]:
             smoothers.pop(tid, None)
+        walks = {}
+        if walking is not None:
+            walking.drop(fr["removed"])
+            if fr["persons"]:
+                ground, ray_yaw = robot.feet_on_ground([q["box"] for q in fr["persons"]], rec["frame_hw"])
+                ground[[q["predicted"] for q in fr["persons"]]] = np.nan
+                walks = walking.observe(k, [q["id"] for q in fr["persons"]], ground, ray_yaw)
         row = {}
         for q in fr["persons"]:
             sm = smoothers.get(q["id"])
             if sm is None:
                 sm = smoothers[q["id"]] = make_smoother(kind, dt=dt, bins=rec["bins"],
                                                         bin_offset_deg=rec["bin_offset_deg"], **filter_kw)
+            walk = walks.get(q["id"])
             if q["cont"] is None or (use is not None and not use(k, q["id"])):
-                row[q["id"]] = (None, None, sm.coast(), sm.std_deg)
+                row[q["id"]] = (None, None, sm.coast(walk), sm.std_deg)
             else:
                 probs = None if q["probs"] is None else np.asarray(q["probs"], np.float64)
-                gated, smoothed = sm.update(q["cont"], q["conf"], probs)
+                gated, smoothed = sm.update(q["cont"], q["conf"], probs, walk)
                 row[q["id"]] = (q["cont"], gated, smoothed, sm.std_deg if smoothed is not None else None)
         reported = {q["id"] for q in fr["persons"]}
         for tid, sm in smoothers.items():
@@ -136,7 +176,7 @@ def replay(rec: dict, kind: str, use=None, **filter_kw) -> list[dict[int, tuple]
 
 def check_replay(rec: dict) -> float:
     """Largest difference between the pipeline's smoothed_deg and the replay of its own filter (0 expected)."""
-    rows = replay(rec, rec["temporal"])
+    rows = replay(rec, WALK if rec.get("walk_cue") else rec["temporal"])
     worst = 0.0
     for fr, row in zip(rec["frames"], rows):
         for q in fr["persons"]:
@@ -161,16 +201,19 @@ def scored_frames(clip: Path, rec: dict, rows: list[dict]):
     return out
 
 
-def evaluate(clips: list[tuple[str, Path, dict]], filters=TEMPORAL_FILTERS, filter_kw=None) -> dict:
-    """Per-phase tables and calibration for a set of recorded clips (all clips pooled)."""
+def evaluate(clips: list[tuple[str, Path, dict]], filters=REPORTED, filter_kw=None) -> dict:
+    """Per-phase tables and calibration for a set of recorded clips (all clips pooled). ``WALK`` is left out
+    when a record has no boxes."""
     filter_kw = filter_kw or {}
+    if not all(has_boxes(rec) for _n, _c, rec in clips):
+        filters = [f for f in filters if f != WALK]
     cols: dict[str, list] = {"raw": [], "gated": []}
     phases, gts, calib = [], [], {}
     for i, kind in enumerate(filters):
         cols[kind] = []
         errs, stds = [], []
         for _name, clip, rec in clips:
-            frames = scored_frames(clip, rec, replay(rec, kind, **filter_kw.get(kind, {})))
+            frames = scored_frames(clip, rec, replay(rec, kind, **filter_kw.get("grid" if kind == WALK else kind, {})))
             if i == 0:
                 phases += [f[0] for f in frames]
                 gts += [f[1] for f in frames]
@@ -228,14 +271,15 @@ def main(argv=None) -> int:
     recorded = []
     for name, clip in clip_dirs(args.clips, parse_seeds(args.seeds), not args.no_demo):
         rec = record(clip, args.model)
-        worst = check_replay(rec) if rec["same_code"] else None
-        if worst is None:
-            print(f"[temporal] {name}: recorded with other filter code: replay check skipped (delete "
-                  f"{clip}/record-*.json to re-record)", file=sys.stderr)
-        elif worst > 0.011:  # rounding to 0.01 degree
-            print(f"error: replaying {rec['temporal']} on {name} differs from the pipeline by {worst} deg",
-                  file=sys.stderr)
-            return 1
+        for checked in (rec, record(clip, args.model, walk_cue=True)):
+            worst = check_replay(checked) if checked["same_code"] else None
+            what = WALK if checked.get("walk_cue") else checked["temporal"]
+            if worst is None:
+                print(f"[temporal] {name}: {what} recorded with other filter code: replay check skipped (delete "
+                      f"{clip}/record-*.json to re-record)", file=sys.stderr)
+            elif worst > 0.011:  # rounding to 0.01 degree
+                print(f"error: replaying {what} on {name} differs from the pipeline by {worst} deg", file=sys.stderr)
+                return 1
         recorded.append((name, clip, rec))
         print(f"[temporal] {name}: {len(rec['frames'])} frames, pipeline {rec['hoe_s']} s", file=sys.stderr)
     groups = {"held-out clips": [c for c in recorded if c[0] != "demo"],

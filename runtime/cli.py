@@ -41,7 +41,8 @@ MAX_IMAGE_PIXELS = 1 << 27  # 134 megapixels: larger images (or headers claiming
 # checks that each option's default is the setting's default
 PIPELINE_OPTIONS = {"detect_every": "detect_every", "max_crops": "max_crops", "min_confidence": "min_confidence",
                     "score_thr": "score_thr", "threads": "threads", "detect_ahead": "detect_ahead",
-                    "temporal": "temporal", "hoe_schedule": "hoe_schedule", "target_fps": "target_fps"}
+                    "temporal": "temporal", "hoe_schedule": "hoe_schedule", "target_fps": "target_fps",
+                    "walk_cue": "walk_cue"}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -145,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     robot.add_argument("--camera-pose", type=float, nargs="+", metavar="V",
                        help="X Y Z ROLL PITCH YAW: the camera's pose on the robot base (metres, degrees, REP-103; "
                             "pitch positive looks down); the general form of --camera-height/pitch/yaw")
+    robot.add_argument("--walk-cue", action="store_true",
+                       help="use each person's walking direction on the ground as a heading cue (the grid filter; "
+                            "needs the geometry flags and a camera that does not move: docs/robot_frame.md)")
     robot.add_argument("--follow", choices=("behind", "front"),
                        help="compute the paper's target pose: behind (eq. 7) or in front of (eq. 8) the person")
     robot.add_argument("--follow-distance", type=float, default=1.0, metavar="M",
@@ -337,7 +341,7 @@ def _robot_stage(args, source):
     intrinsics = CameraIntrinsics.from_yaml(args.camera_info) if args.camera_info else source.info.camera_info
     depth = DepthConfig(noise_k=args.depth_noise) if args.depth_topic else None
     if intrinsics is None:
-        if mount_given or args.follow or args.follow_id is not None or depth is not None:
+        if mount_given or args.follow or args.follow_id is not None or depth is not None or args.walk_cue:
             raise HoeError("the robot frame needs the camera's intrinsics: give --camera-info FILE (a camera_info "
                            "YAML)" + (" or --camera-info-topic" if args.bag else ""))
         return None

@@ -25,6 +25,8 @@ Per frame:
    reported and dropped when the tracker removes the track, so an ID never inherits another person's history.
    A track without an estimate this frame (round-robin skip, invalid box, or lost by the tracker for a
    while) coasts its filter, which keeps every filter stepping once per frame (dt = 1 / fps).
+   With ``walk_cue`` (and the robot stage's geometry), the feet of the boxes seen this frame also give each
+   track's walking direction (runtime/robot/walking.py), which the grid filter multiplies in.
 
 6. robot (optional, ``robot=RobotFrame(CameraGeometry(...), FollowConfig(...))``): each person's position,
    bearing, heading and follow pose in the robot's frame, and the followed person (runtime/robot/frame.py).
@@ -62,6 +64,7 @@ from runtime.hoe.temporal_filters import (
     make_smoother,
 )
 from runtime.robot.frame import RobotFrame
+from runtime.robot.walking import WalkingDirections
 from runtime.timing import StageTimer
 from runtime.track.tracker import Tracker, TrackerConfig
 from runtime.types import Detections, Estimate, Frame, FrameResult, PersonResult, PersonSource, Track
@@ -89,6 +92,10 @@ class PipelineConfig:
     # the heading filter (runtime/hoe/temporal_filters.py): "grid" (the model's 72 bins, every frame), "kalman"
     # (every frame's angle), "delayed" (the gate's pick with its age), "paper" (the pick as if current)
     temporal: str = DEFAULT_TEMPORAL
+    # the walking direction as a heading cue in the grid filter (runtime/robot/walking.py): needs the robot stage
+    # (camera geometry) and a camera that does not move, since the runtime does not read odometry (off by default;
+    # docs/robot_frame.md, section "The walking cue")
+    walk_cue: bool = False
     gate_window: int = 5  # the confidence gate keeps the best of the last N estimates
     min_confidence: float = 0.0  # estimates below this are never used by the gate
     fps: float = 10.0  # the source frame rate: the Kalman filters' dt = 1 / fps
@@ -126,6 +133,9 @@ class PipelineConfig:
             raise HoeError("target_fps decides the detector's frames while running: use it without detect_ahead")
         if self.temporal not in TEMPORAL_FILTERS:
             raise HoeError(f"temporal must be one of {', '.join(TEMPORAL_FILTERS)}, got {self.temporal!r}")
+        if self.walk_cue and self.temporal != "grid":
+            raise HoeError(f"the walking cue is used by the grid filter only: use temporal='grid' with it, not "
+                           f"{self.temporal!r}")
         if self.max_batch < 1:
             raise HoeError(f"max_batch must be >= 1, got {self.max_batch}")
         if self.threads is not None and self.threads < 1:
@@ -156,6 +166,11 @@ class Pipeline:
                            f"returning Detections; with a warmup method), got {type(detector).__name__}")
         self.source: PersonSource = detector
         self.robot = robot  # the robot-frame stage (camera geometry, follow target), when given
+        if c.walk_cue and robot is None:
+            raise HoeError("the walking cue needs the camera's geometry: give the robot frame (--camera-info FILE and "
+                           "--camera-height M, docs/robot_frame.md)")
+        # per-track walking directions for the grid filter's cue (None: off)
+        self.walking = WalkingDirections(dt=1.0 / c.fps) if c.walk_cue else None
         overrides = {k: v for k, v in (("match_iou", c.match_iou), ("max_misses", c.max_misses),
                                        ("min_hits", c.min_hits), ("recover_max_misses", c.recover_max_misses),
                                        ("recover_dist", c.recover_dist))
@@ -184,7 +199,8 @@ class Pipeline:
         """Sizes of the per-track state, for monitoring a long run: every ``per_track_*`` table must stay within
         ``tracks_alive`` (the tracker's confirmed tracks, reported or lost), or state is leaking."""
         return {"tracks_alive": len(self.tracker.active_ids), "per_track_smoothers": len(self._smoothers),
-                "per_track_last_estimated": len(self._last_estimated)}
+                "per_track_last_estimated": len(self._last_estimated),
+                "per_track_walks": len(self.walking) if self.walking is not None else 0}
 
     def warmup(self, frame_hw: tuple[int, int] = (480, 640), runs: int = 2) -> None:
         """Warm both models up (the first runs of an engine are slow; OpenVINO compiles the likely person
@@ -220,6 +236,8 @@ class Pipeline:
             for tid in self.tracker.removed_ids:
                 self._smoothers.pop(tid, None)
                 self._last_estimated.pop(tid, None)
+            if self.walking is not None:
+                self.walking.drop(self.tracker.removed_ids)
 
         with timer.measure("crop"):
             ids = [t.id for t in tracks]
@@ -245,7 +263,8 @@ class Pipeline:
         with timer.measure("smooth"):
             cut = cut_by_edge_mask(np.array([t.box for t in tracks], np.float64).reshape(-1, 4),
                                    frame.image.shape[:2])
-            persons = [self._person(t, estimates.get(t.id), bool(k), t.id in estimates)
+            walks = self._walks(tracks, frame.image.shape[:2]) if self.walking is not None else {}
+            persons = [self._person(t, estimates.get(t.id), bool(k), t.id in estimates, walks.get(t.id))
                        for t, k in zip(tracks, cut)]
             reported = {t.id for t in tracks}
             for tid, smoother in self._smoothers.items():  # lost (unreported) tracks: keep time moving
@@ -273,7 +292,14 @@ class Pipeline:
             self._process_end = time.perf_counter()
         return result
 
-    def _person(self, track: Track, est: Estimate | None, cut: bool, ran: bool) -> PersonResult:
+    def _walks(self, tracks: list[Track], frame_hw: tuple[int, int]) -> dict:
+        """This frame's walking cues (runtime/robot/walking.py) from the feet of the boxes the detector saw (a
+        predicted box gives none: its motion is the tracker's own)."""
+        ground, ray_yaw = self.robot.feet_on_ground([t.box for t in tracks], frame_hw)
+        ground[[t.misses > 0 for t in tracks]] = np.nan
+        return self.walking.observe(self.frames, [t.id for t in tracks], ground, ray_yaw)
+
+    def _person(self, track: Track, est: Estimate | None, cut: bool, ran: bool, walk=None) -> PersonResult:
         c = self.config
         smoother = self._smoothers.get(track.id)
         if smoother is None:
@@ -288,7 +314,7 @@ class Pipeline:
         p = PersonResult(id=track.id, box=tuple(float(v) for v in track.box), score=float(track.score),
                          cut_by_edge=cut, flags=flags)
         if est is None:
-            p.smoothed_deg = smoother.coast()
+            p.smoothed_deg = smoother.coast(walk)
             # the gate's pick among its window (older than this frame; gated_age says how old): on the frames a
             # schedule gives no HOE the robot stage still has a gated heading, "heading_stale" only when the
             # window holds none
@@ -303,7 +329,7 @@ class Pipeline:
         if est.confidence < c.min_confidence:
             flags.append("below_min_confidence")
         # the gate sees the continuous angle: it is stable between bins and across 355/0 (estimator doc)
-        p.gated_deg, p.smoothed_deg = smoother.update(est.deg_continuous, est.confidence, est.probs)
+        p.gated_deg, p.smoothed_deg = smoother.update(est.deg_continuous, est.confidence, est.probs, walk)
         if p.gated_deg is None:
             flags.append("coasting")
         self._filter_state(p, smoother)

@@ -25,6 +25,14 @@ Update with the model's distribution p (N bins) and confidence c:
   (a flip), so one flipped frame scales the current mode by ``floor`` at worst instead of removing it. When
   the distribution is not given, p_j = exp(-wrap(theta_j - z)^2 / (2 fallback_std^2)) around the angle z.
 
+Walking cue (``walking(heading, speed)``, runtime/robot/walking.py measures it; off unless the pipeline's
+``walk_cue`` is on): a person walking at ground speed s is taken to face the walk's heading psi, up to a von
+Mises spread and a floor for the ones who do not (a side step, walking backwards):
+  W_j = walk_floor + (1 - walk_floor) exp(kappa (cos(theta_j - psi) - 1)),  kappa = walk_kappa min(1, s / walk_ref_speed),
+  g[k, j] <- g[k, j] W_j, then normalise (after this frame's update or prediction). A flip then has the model
+alone against the walk: at kappa 4, W is 0.59 at 30 deg from the walk, 0.04 at 90 deg and the floor (0.02) at
+180 deg.
+
 Read-out: the heading marginal m_j = sum_k g[k, j]; its peak j*; the estimate is the circular mean of m
 over j* +- half_window. The 1-sigma (``spread``): ``circle`` (the default) takes the whole circle,
 s^2 = sum_j m_j d_j^2 + w^2 / 12 (d_j the wrapped distance to the estimate, plus the bin's own width), so a
@@ -55,7 +63,8 @@ class GridHeadingFilter:
                  rate_cells: int = 9, angle_std_deg: float = 30.0, rate_std_deg: float = 150.0,
                  rate_prior_std_deg: float = 200.0, switch_s: float = 0.7, temper: float = 2.5,
                  floor: float = 0.01, min_conf: float = 0.05, half_window_deg: float = 60.0,
-                 fallback_std_deg: float = 15.0, std_scale: float = 1.0, spread: str = "circle"):
+                 fallback_std_deg: float = 15.0, std_scale: float = 1.0, spread: str = "circle",
+                 walk_kappa: float = 4.0, walk_floor: float = 0.02, walk_ref_speed_mps: float = 1.0):
         if bins < 8 or rate_cells < 0 or not dt > 0:
             raise ValueError(f"need bins >= 8, rate_cells >= 0, dt > 0; got {bins}, {rate_cells}, {dt}")
         self.dt, self.n, self.offset = float(dt), int(bins), float(bin_offset_deg)
@@ -66,6 +75,10 @@ class GridHeadingFilter:
         if spread not in ("window", "circle"):
             raise ValueError(f"spread must be 'window' or 'circle', got {spread!r}")
         self.spread = spread
+        if not (walk_kappa >= 0 and 0 < walk_floor <= 1 and walk_ref_speed_mps > 0):
+            raise ValueError(f"need walk_kappa >= 0, 0 < walk_floor <= 1, walk_ref_speed_mps > 0; got {walk_kappa}, "
+                             f"{walk_floor}, {walk_ref_speed_mps}")
+        self.walk_kappa, self.walk_floor, self.walk_ref = float(walk_kappa), float(walk_floor), float(walk_ref_speed_mps)
         self.half = max(1, int(round(half_window_deg / self.width)))
         self.theta = np.arange(self.n) * self.width + self.offset  # bin centres, degrees
         self.rates = (np.arange(2 * rate_cells + 1) - rate_cells) * float(rate_step_deg)  # deg/s
@@ -114,6 +127,18 @@ class GridHeadingFilter:
             self.g = self._prior[:, None] * like[None, :]
             total = self.g.sum()
         self.g /= total
+        return self._read()
+
+    def walking(self, heading_deg: float, speed_mps: float) -> float | None:
+        """Multiply in the walking cue W of the module docstring (call after this frame's ``update`` or
+        ``predict``); returns the new read-out. No effect before the first measurement or on a bad cue."""
+        if self.g is None or not (_usable(heading_deg) and _usable(speed_mps) and speed_mps > 0):
+            return self.deg
+        kappa = self.walk_kappa * min(1.0, float(speed_mps) / self.walk_ref)
+        w = self.walk_floor + (1.0 - self.walk_floor) * np.exp(kappa * (np.cos(np.deg2rad(self.theta - heading_deg))
+                                                                        - 1.0))
+        self.g = self.g * w[None, :]
+        self.g /= self.g.sum()  # W >= walk_floor > 0: the sum stays positive
         return self._read()
 
     def predict(self) -> float | None:

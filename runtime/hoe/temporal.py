@@ -169,7 +169,7 @@ class TrackSmoother:
     def std_deg(self) -> float | None:
         return self.kalman.std_deg
 
-    def update(self, deg: float, conf: float, probs=None) -> tuple[float | None, float | None]:
+    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
         """``probs`` (the model's distribution) is not used by the paper's rule; accepted for the protocol."""
         pick = self.gate.update(deg, conf)
         if pick is None:
@@ -179,7 +179,7 @@ class TrackSmoother:
             return pick[0], self.kalman.update(pick[0], pick[1])
         return pick[0], self.kalman.predict()
 
-    def coast(self) -> float | None:
+    def coast(self, walk=None) -> float | None:
         """A frame without an estimate for this track (coasting box, or skipped by the per-frame budget)."""
         self.gate.skip()
         return self.kalman.predict()

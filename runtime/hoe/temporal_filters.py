@@ -1,8 +1,10 @@
 """The per-track heading smoothers the pipeline can run (``PipelineConfig.temporal``, ``hoe-infer --temporal``).
 
-Every smoother has the same small protocol (``HeadingSmoother``): ``update(deg, conf, probs)`` once per frame
-with an estimate, ``coast()`` once per frame without one, both returning the smoothed heading (None before
-the first usable estimate); ``update`` returns ``(gated_deg, smoothed_deg)``. ``std_deg`` is the smoothed
+Every smoother has the same small protocol (``HeadingSmoother``): ``update(deg, conf, probs, walk)`` once per
+frame with an estimate, ``coast(walk)`` once per frame without one, both returning the smoothed heading (None before
+the first usable estimate); ``update`` returns ``(gated_deg, smoothed_deg)``. ``walk`` is the person's walking
+direction on this frame (runtime/robot/walking.py ``WalkCue``, None without one): only the grid filter uses
+it (``GridHeadingFilter.walking``); the Kalman ones ignore it. ``std_deg`` is the smoothed
 heading's 1-sigma, ``gate`` the paper's ConfidenceGate (every smoother runs it, so ``gated_deg`` and the
 gate's pick age and confidence are reported whichever filter smooths). Estimates under ``min_confidence``
 are never used by the gate nor by the filter (they coast). Angles: degrees [0, 360), MEBOW convention.
@@ -45,9 +47,9 @@ class HeadingSmoother(Protocol):
     @property
     def std_deg(self) -> float | None: ...
 
-    def update(self, deg: float, conf: float, probs=None) -> tuple[float | None, float | None]: ...
+    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]: ...
 
-    def coast(self) -> float | None: ...
+    def coast(self, walk=None) -> float | None: ...
 
     def reset(self) -> None: ...
 
@@ -69,7 +71,7 @@ class DelayedSmoother:
     def std_deg(self) -> float | None:
         return self.kalman.std_deg
 
-    def update(self, deg: float, conf: float, probs=None) -> tuple[float | None, float | None]:
+    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
         pick = self.gate.update(deg, conf)
         if pick is None:
             return None, self.kalman.predict()
@@ -78,7 +80,7 @@ class DelayedSmoother:
             return pick[0], self.kalman.update(pick[0], pick[1], age=self.gate.pick_age)
         return pick[0], self.kalman.predict()
 
-    def coast(self) -> float | None:
+    def coast(self, walk=None) -> float | None:
         self.gate.skip()
         return self.kalman.predict()
 
@@ -101,13 +103,13 @@ class KalmanSmoother:
     def std_deg(self) -> float | None:
         return self.kalman.std_deg
 
-    def update(self, deg: float, conf: float, probs=None) -> tuple[float | None, float | None]:
+    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
         pick = self.gate.update(deg, conf)
         if not _usable(deg, conf, self.min_confidence):
             return None if pick is None else pick[0], self.kalman.predict()
         return None if pick is None else pick[0], self.kalman.update(deg, conf)
 
-    def coast(self) -> float | None:
+    def coast(self, walk=None) -> float | None:
         self.gate.skip()
         return self.kalman.predict()
 
@@ -128,15 +130,18 @@ class GridSmoother:
     def std_deg(self) -> float | None:
         return self.grid.std_deg
 
-    def update(self, deg: float, conf: float, probs=None) -> tuple[float | None, float | None]:
+    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
         pick = self.gate.update(deg, conf)
         if not _usable(deg, conf, self.min_confidence):
-            return None if pick is None else pick[0], self.grid.predict()
-        return None if pick is None else pick[0], self.grid.update(deg, conf, probs)
+            return None if pick is None else pick[0], self._walk(self.grid.predict(), walk)
+        return None if pick is None else pick[0], self._walk(self.grid.update(deg, conf, probs), walk)
 
-    def coast(self) -> float | None:
+    def coast(self, walk=None) -> float | None:
         self.gate.skip()
-        return self.grid.predict()
+        return self._walk(self.grid.predict(), walk)
+
+    def _walk(self, deg: float | None, walk) -> float | None:
+        return deg if walk is None else self.grid.walking(walk.heading_deg, walk.speed_mps)
 
     def reset(self) -> None:
         self.gate.reset()

@@ -98,12 +98,7 @@ class RobotFrame:
         if not result.persons:
             result.target_id = self._choose_target(result, set(alive_ids))
             return result
-        boxes = np.array([p.box for p in result.persons], np.float64).reshape(-1, 4)
-        feet = np.stack([0.5 * (boxes[:, 0] + boxes[:, 2]), boxes[:, 3]], axis=1)
-        centre = np.stack([0.5 * (boxes[:, 0] + boxes[:, 2]), 0.5 * (boxes[:, 1] + boxes[:, 3])], axis=1)
-        ground = geo.ground_points(feet)
-        centre_yaw = geo.ray_yaw(centre)
-        bottom_cut = boxes[:, 3] >= frame_hw[0] - 1 - EDGE_MARGIN_PX
+        ground, centre_yaw, bottom_cut = self._feet(geo, [p.box for p in result.persons], frame_hw)
         depth_intr = None if depth is None or self.depth is None else depth_intrinsics(geo.intrinsics, depth)
         for i, p in enumerate(result.persons):
             r = PersonInRobot()
@@ -133,6 +128,22 @@ class RobotFrame:
             p.robot = r
         result.target_id = self._choose_target(result, set(alive_ids))
         return result
+
+    def feet_on_ground(self, boxes, frame_hw: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes (N, 4) -> the feet's ground points (N, 2; NaN where step 1 of the module docstring gives none
+        from the feet: bottom at the image edge, at or above the horizon) and the yaw of the ray through each box
+        centre (N,), radians: what the walking cue (runtime/robot/walking.py) is measured from."""
+        ground, centre_yaw, bottom_cut = self._feet(self._geometry_for(frame_hw), boxes, frame_hw)
+        ground[bottom_cut] = np.nan
+        return ground, centre_yaw
+
+    @staticmethod
+    def _feet(geo: CameraGeometry, boxes, frame_hw: tuple[int, int]):
+        boxes = np.array(boxes, np.float64).reshape(-1, 4)
+        feet = np.stack([0.5 * (boxes[:, 0] + boxes[:, 2]), boxes[:, 3]], axis=1)
+        centre = np.stack([0.5 * (boxes[:, 0] + boxes[:, 2]), 0.5 * (boxes[:, 1] + boxes[:, 3])], axis=1)
+        bottom_cut = boxes[:, 3] >= frame_hw[0] - 1 - EDGE_MARGIN_PX
+        return geo.ground_points(feet), geo.ray_yaw(centre), bottom_cut
 
     def _from_depth(self, p: PersonResult, r: PersonInRobot, depth: DepthImage | None, geo: CameraGeometry,
                     frame_hw: tuple[int, int], depth_intr) -> None:

@@ -178,3 +178,58 @@ def test_every_filter_coasts_and_resets(kind):
 def test_unknown_filter_is_refused():
     with pytest.raises(ValueError, match="grid"):
         make_smoother("median")
+
+
+# ------------------------------------------------------------------ the walking cue
+
+class Walk:
+    def __init__(self, heading_deg, speed_mps):
+        self.heading_deg, self.speed_mps = heading_deg, speed_mps
+
+
+def test_grid_walking_weight_by_hand():
+    # a flat table: the marginal after the cue is W itself, normalised. At 0.5 m/s (half the reference speed)
+    # kappa = 4 * 0.5 = 2: W(90) = 1, W(180) = 0.02 + 0.98 e^(2 (cos 90 - 1)) = 0.02 + 0.98 e^-2,
+    # W(270) = 0.02 + 0.98 e^-4
+    g = GridHeadingFilter(dt=0.1)
+    g.g = np.full((len(g.rates), 72), 1.0 / (len(g.rates) * 72))
+    g.walking(90.0, 0.5)
+    m = g.marginal()
+    assert m[18] / m[54] == pytest.approx(1.0 / (0.02 + 0.98 * math.exp(-4.0)), rel=1e-9)
+    assert m[36] / m[18] == pytest.approx(0.02 + 0.98 * math.exp(-2.0), rel=1e-9)
+    assert g.deg == pytest.approx(90.0, abs=1e-9)  # symmetric around 90
+    fast = GridHeadingFilter(dt=0.1)  # 2 m/s: kappa stays at 4
+    fast.g = np.full((len(fast.rates), 72), 1.0)
+    fast.walking(90.0, 2.0)
+    mf = fast.marginal()
+    assert mf[18] / mf[54] == pytest.approx(1.0 / (0.02 + 0.98 * math.exp(-8.0)), rel=1e-9)
+    assert GridHeadingFilter().walking(90.0, 1.0) is None  # nothing before the first measurement
+
+
+@pytest.mark.parametrize("walk_deg, model_deg", [(358.0, 2.0), (2.0, 358.0)])
+def test_grid_walking_across_the_wrap(walk_deg, model_deg):
+    sm = make_smoother("grid", dt=0.1)
+    for _ in range(10):
+        _, out = sm.update(model_deg, 0.9, peaked(model_deg), Walk(walk_deg, 1.2))
+    assert circ(out, 0.0) < 5.0  # between the two, never near 180
+
+
+def test_grid_walking_cue_also_acts_while_coasting():
+    sm = make_smoother("grid", dt=0.1)
+    for _ in range(10):
+        sm.update(90.0, 0.9, peaked(90.0))
+    outs = [sm.coast(Walk(120.0, 1.2)) for _ in range(15)]
+    plain = make_smoother("grid", dt=0.1)
+    for _ in range(10):
+        plain.update(90.0, 0.9, peaked(90.0))
+    drift = [plain.coast() for _ in range(15)]
+    assert circ(outs[-1], 120.0) < 10.0 and circ(drift[-1], 90.0) < 10.0
+
+
+@pytest.mark.parametrize("kind", ["paper", "delayed", "kalman"])
+def test_kalman_smoothers_ignore_the_walking_cue(kind):
+    a, b = make_smoother(kind, dt=0.1), make_smoother(kind, dt=0.1)
+    for k in range(12):
+        deg = (80.0 + 3 * k) % 360.0
+        assert a.update(deg, 0.8) == b.update(deg, 0.8, None, Walk(270.0, 1.5))
+    assert a.coast() == b.coast(Walk(270.0, 1.5))

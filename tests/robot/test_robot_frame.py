@@ -240,3 +240,25 @@ def test_cli_writes_robot_fields(tmp_path, small_video, hoe_model_tiny):
     assert not (tmp_path / "x.jsonl").exists()  # refused before anything was written
     missing = run_cli("--video", small_video, "--model", hoe_model_tiny, "--boxes", boxes, "--follow", "front")
     assert missing.returncode == 1 and "--camera-info" in missing.stderr
+
+
+def test_cli_walk_cue_runs_with_the_geometry_and_is_refused_without(tmp_path, small_video, hoe_model_tiny):
+    from conftest import small_video_box
+
+    boxes = tmp_path / "b.jsonl"
+    boxes.write_text("".join(json.dumps({"frame": i, "boxes": [list(small_video_box(i))]}) + "\n" for i in range(5)))
+    cam = write_yaml(tmp_path / "cam.yaml", image_width=320, image_height=240,
+                     camera_matrix={"data": [250, 0, 160, 0, 250, 120, 0, 0, 1]})
+    out = tmp_path / "o.jsonl"
+    ok = run_cli("--video", small_video, "--model", hoe_model_tiny, "--boxes", boxes, "--output-json", out,
+                 "--max-frames", 5, "--quiet", "--camera-info", cam, "--camera-height", 1.0, "--walk-cue")
+    assert ok.returncode == 0, ok.stderr
+    assert len(out.read_text().splitlines()) == 5
+    missing = run_cli("--video", small_video, "--model", hoe_model_tiny, "--boxes", boxes, "--output-json",
+                      tmp_path / "x.jsonl", "--walk-cue")
+    assert missing.returncode == 1 and "--camera-info" in missing.stderr and "Traceback" not in missing.stderr
+    assert not (tmp_path / "x.jsonl").exists()
+    paper = run_cli("--video", small_video, "--model", hoe_model_tiny, "--boxes", boxes, "--output-json",
+                    tmp_path / "y.jsonl", "--camera-info", cam, "--camera-height", 1.0, "--walk-cue",
+                    "--temporal", "paper")
+    assert paper.returncode == 2 and "grid" in paper.stderr and "Traceback" not in paper.stderr

@@ -1,0 +1,112 @@
+"""Each person's walking direction on the ground: a cue for the heading filter (``PipelineConfig.walk_cue``,
+``hoe-infer --walk-cue``; why and what it gives: docs/robot_frame.md, section "The walking cue").
+
+People walking at a normal pace face the way they go; the model's typical failure, a front/back flip that
+lasts a second or two, is then the one error the walk direction rules out. This module measures that
+direction; the grid filter (runtime/hoe/grid_filter.py, ``GridHeadingFilter.walking``) multiplies it in.
+
+Per track, the ground positions p_i = (x_i, y_i) of its observed boxes (the robot frame of
+runtime/robot/camera.py; a box the tracker only predicted, a box whose bottom is the image's edge or whose
+feet are at or above the horizon gives none), at frame times t_i = ordinal_i * dt, over the last
+``window_s`` seconds:
+
+1. velocity: the least-squares slope v = sum (t_i - t_m) p_i / sum (t_i - t_m)^2 (t_m the mean time), per
+   axis, and its standard error se^2 = (sum |p_i - p_fit(t_i)|^2 / (2 (n - 2))) * 2 / sum (t_i - t_m)^2
+   (the residual variance per axis, both axes pooled, times the slope's variance factor);
+2. the cue exists when the window holds at least half its frames (and at least 3), |v| >= ``min_speed_mps``,
+   |v| >= ``min_z`` * se (a velocity the box jitter cannot explain), and the slope over the last ``short_s``
+   seconds (at least 2 positions) is also >= ``min_speed_mps``: a person who stops loses the cue within
+   ``short_s`` instead of half the window;
+3. direction psi = atan2(v_y, v_x) in the robot frame; as a MEBOW angle (the model's, measured from the
+   viewing ray through the box centre, docs/robot_frame.md), heading = degrees(psi - ray_yaw) mod 360, the
+   inverse of the robot-frame stage's yaw = ray_yaw + radians(heading).
+
+The positions are in the camera's frame on the robot, so the velocity is the person's motion relative to
+the camera: the cue is right for a camera that does not move. On a moving robot it needs the robot's own
+motion taken out (odometry), which the runtime does not read: that is why the cue is off by default.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class WalkCue:
+    """One person's walking direction on this frame: the heading (MEBOW degrees, [0, 360)) they would have if
+    they face the way they walk, and the ground speed it was measured at."""
+
+    heading_deg: float
+    speed_mps: float
+
+
+class WalkingDirections:
+    """Per-track walking directions (see the module docstring). ``observe`` once per frame; ``drop`` the
+    tracker's removed ids."""
+
+    def __init__(self, dt: float, window_s: float = 0.6, short_s: float = 0.2, min_speed_mps: float = 0.7,
+                 min_z: float = 3.0):
+        if not (dt > 0 and window_s > 0 and short_s > 0 and min_speed_mps > 0 and min_z >= 0):
+            raise ValueError(f"need dt, window_s, short_s, min_speed_mps > 0 and min_z >= 0; got {dt}, {window_s}, "
+                             f"{short_s}, {min_speed_mps}, {min_z}")
+        self.dt = float(dt)
+        self.window = max(3, int(round(window_s / dt)))  # frames
+        self.short = max(2, int(round(short_s / dt)))
+        self.min_speed, self.min_z = float(min_speed_mps), float(min_z)
+        self._hist: dict[int, deque] = {}
+
+    def observe(self, ordinal: int, ids, positions, ray_yaw) -> dict[int, WalkCue]:
+        """This frame's tracks: ``ids``, their ground positions (N, 2), NaN where there is none, and the yaw of
+        the ray through each box centre (N,), radians. Returns the cue of every track that has one."""
+        pos = np.asarray(positions, np.float64).reshape(-1, 2)
+        out: dict[int, WalkCue] = {}
+        for k, tid in enumerate(ids):
+            hist = self._hist.setdefault(int(tid), deque())
+            if np.isfinite(pos[k]).all():
+                hist.append((int(ordinal), float(pos[k, 0]), float(pos[k, 1])))
+            while hist and hist[0][0] <= ordinal - self.window:
+                hist.popleft()
+            cue = self._cue(hist, ordinal, float(ray_yaw[k]))
+            if cue is not None:
+                out[int(tid)] = cue
+        return out
+
+    def __len__(self) -> int:
+        """Tracks with a position history (bounded by the tracker's alive tracks when ``drop`` is called)."""
+        return len(self._hist)
+
+    def drop(self, ids) -> None:
+        for tid in ids:
+            self._hist.pop(int(tid), None)
+
+    def _cue(self, hist, ordinal: int, ray_yaw: float) -> WalkCue | None:
+        n = len(hist)
+        if n < max(3, (self.window + 1) // 2) or hist[-1][0] != ordinal:
+            return None
+        a = np.asarray(hist, np.float64)
+        v, se = _slope(a[:, 0] * self.dt, a[:, 1:])
+        speed = float(math.hypot(v[0], v[1]))
+        if speed < self.min_speed or speed < self.min_z * se:
+            return None
+        recent = a[a[:, 0] > ordinal - self.short]
+        if len(recent) < 2 or float(np.hypot(*_slope(recent[:, 0] * self.dt, recent[:, 1:])[0])) < self.min_speed:
+            return None
+        heading = math.degrees(math.atan2(v[1], v[0]) - ray_yaw) % 360.0
+        return WalkCue(0.0 if heading >= 360.0 else heading, speed)
+
+
+def _slope(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares slope (2,) of p (n, 2) against t (n,) and its standard error (module docstring, step 1;
+    0 for two points)."""
+    tc = t - t.mean()
+    stt = float(tc @ tc)
+    v = tc @ (p - p.mean(axis=0)) / stt
+    n = len(t)
+    if n <= 2:
+        return v, 0.0
+    res = p - p.mean(axis=0) - np.outer(tc, v)
+    var_axis = float((res * res).sum()) / (2 * (n - 2))
+    return v, math.sqrt(2.0 * var_axis / stt)

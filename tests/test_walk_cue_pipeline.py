@@ -1,0 +1,113 @@
+"""The walking cue through the whole ``Pipeline`` (``PipelineConfig(walk_cue=True)`` with the robot stage): a
+person walking across a level camera, 4 m ahead, to the robot's left at 1.2 m/s; a scripted HOE session answers
+the true heading, then for 10 frames (1 s) a front/back flip, then the truth again.
+
+By hand: walking along robot +y, the person faces +y; seen along the ray at bearing b = atan2(y, 4), the MEBOW
+heading is 90 - b degrees (runtime/robot/walking.py, step 3). The flip answers 80 % of its distribution at the
+opposite bin and keeps 20 % at the true one (what the model's flips look like: a second mode, not certainty), at
+confidence 0.9: the grid's likelihood ratio for the flip is 1 / (0.01 + 0.99 * 0.25^2.25) = 18.5 a frame; the walk
+cue at 1.2 m/s (kappa 4) weighs the flipped heading by 0.02 + 0.98 e^-8 = 0.0203 against 1, 49 to 1 against it.
+So with the cue the heading stays; without it the filter follows the flip within the second."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime.errors import HoeError
+from runtime.hoe.estimator import HoeEstimator
+from runtime.pipeline import Pipeline, PipelineConfig
+from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
+from runtime.robot.frame import RobotFrame
+from runtime.types import Detections, Frame
+
+W, H, F, CAM_H = 320, 240, 200.0, 1.0
+X_AHEAD, Y0, SPEED, FPS = 4.0, -1.5, 1.2, 10.0
+FLIP = range(15, 25)
+
+
+def y_at(k):
+    return Y0 + SPEED * k / FPS
+
+
+def true_heading(k):
+    return (90.0 - math.degrees(math.atan2(y_at(k), X_AHEAD))) % 360.0
+
+
+class Walker:
+    """The person's box on frame k: feet on the ground at (4, y_k), 1.7 m tall, 0.5 m wide."""
+
+    def __call__(self, frame):
+        u = W / 2 - F * y_at(frame.index) / X_AHEAD
+        v_feet = H / 2 + F * CAM_H / X_AHEAD
+        v_top = H / 2 - F * (1.7 - CAM_H) / X_AHEAD
+        half = 0.5 * F * 0.5 / X_AHEAD
+        return Detections(np.array([[u - half, v_top, u + half, v_feet]], np.float32), np.array([0.9], np.float32))
+
+    def warmup(self, frame_hw, runs=2):
+        pass
+
+
+class FlipSession:
+    """A Session answering, per call (one person, one call a frame from the track's first report), the true
+    heading as a one-hot, or on the flip frames 0.8 at the opposite bin and 0.2 at the true one."""
+
+    def __init__(self, inner, frames):
+        self.inner, self.frames, self.path = inner, frames, inner.path
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def run(self, names, feeds):
+        n = int(next(iter(feeds.values())).shape[0])
+        if n == 0:
+            return self.inner.run(names, feeds)
+        k = self.frames[0]
+        true_bin = int(round(true_heading(k) / 5.0)) % 72
+        probs = np.zeros((n, 72), np.float32)
+        if k in FLIP:
+            probs[:, (true_bin + 36) % 72], probs[:, true_bin] = 0.8, 0.2
+        else:
+            probs[:, true_bin] = 1.0
+        out = {"orientation": probs, "confidence": np.full((n, 1), 0.9, np.float32)}
+        return [out[name] for name in names]
+
+    def prepare(self, batch_sizes):
+        pass
+
+
+def robot():
+    return RobotFrame(CameraGeometry(CameraIntrinsics(W, H, F, F, W / 2, H / 2),
+                                     CameraMount.from_height_pitch(CAM_H)))
+
+
+def run(model, walk_cue):
+    from runtime.hoe.session import make_session
+
+    current = [0]
+    est = HoeEstimator(model, session=FlipSession(make_session(model), current), warn_untrained=False)
+    pipe = Pipeline(est, Walker(), robot=robot(), config=PipelineConfig(fps=FPS, walk_cue=walk_cue,
+                                                                        shared_pool=False))
+    img = np.full((H, W, 3), 90, np.uint8)
+    errors = {}
+    for k in range(30):
+        current[0] = k
+        r = pipe.process(Frame(image=img, index=k, time_s=k / FPS))
+        if r.persons and r.persons[0].smoothed_deg is not None:
+            errors[k] = abs((r.persons[0].smoothed_deg - true_heading(k) + 180.0) % 360.0 - 180.0)
+    return errors
+
+
+def test_walk_cue_holds_a_one_second_flip_that_the_plain_grid_follows(hoe_model_tiny):
+    plain, cued = run(hoe_model_tiny, False), run(hoe_model_tiny, True)
+    assert max(plain[k] for k in FLIP) > 150.0  # the plain grid filter takes the flip
+    assert max(cued[k] for k in FLIP) < 10.0  # the cue holds the walker's heading (bins are 5 deg wide)
+    assert max(cued[k] for k in range(5, 15)) < 5.0  # and does not disturb the true heading before
+
+
+def test_walk_cue_needs_the_robot_stage_and_the_grid(hoe_model_tiny):
+    with pytest.raises(HoeError, match="geometry"):
+        Pipeline(hoe_model_tiny, Walker(), warn_untrained=False, config=PipelineConfig(walk_cue=True, shared_pool=False))
+    with pytest.raises(HoeError, match="grid"):
+        PipelineConfig(walk_cue=True, temporal="paper")
