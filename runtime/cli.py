@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                      "16UC1 mm or 32FC1 m): positions from depth, docs/depth.md")
     p.add_argument("--depth-camera-info-topic", metavar="NAME",
                    help="--bag: the depth image's CameraInfo (default: the colour camera's, scaled to its size)")
+    p.add_argument("--odom-topic", metavar="NAME",
+                   help="--bag with --walk-cue: the robot's nav_msgs/Odometry, which takes its own motion out of the "
+                        "walking cue (docs/robot_frame.md)")
     p.add_argument("--depth-noise", type=float, default=0.01, metavar="K",
                    help="the depth sensor's 1-sigma is K * depth^2 (1/m; default 0.01: 4 cm at 2 m)")
     p.add_argument("--stream-timeout", type=float, default=10.0, metavar="S",
@@ -316,15 +319,18 @@ def _open_input(args):
     """The frame source the arguments name (runtime/io/sources.py, runtime/ros/bag_source.py); HoeError if it fails."""
     bag_only = [f for f, v in (("--topic", args.topic), ("--camera-info-topic", args.camera_info_topic),
                                ("--depth-topic", args.depth_topic),
-                               ("--depth-camera-info-topic", args.depth_camera_info_topic)) if v]
+                               ("--depth-camera-info-topic", args.depth_camera_info_topic),
+                               ("--odom-topic", args.odom_topic)) if v]
     if bag_only and not args.bag:
         raise UsageError(f"{' and '.join(bag_only)} only apply to --bag")
+    if args.odom_topic and not args.walk_cue:
+        raise UsageError("--odom-topic is read for the walking cue: add --walk-cue (and the camera geometry)")
     if args.bag:
         from runtime.ros.bag_source import open_bag
 
         return open_bag(args.bag, topic=args.topic, camera_info_topic=args.camera_info_topic, fps=args.fps,
                         prefetch=args.prefetch, depth_topic=args.depth_topic,
-                        depth_camera_info_topic=args.depth_camera_info_topic)
+                        depth_camera_info_topic=args.depth_camera_info_topic, odom_topic=args.odom_topic)
     from runtime.io.sources import open_source
 
     return open_source(video=args.video, camera=args.camera, images=args.images, fps=args.fps,

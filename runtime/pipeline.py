@@ -171,6 +171,7 @@ class Pipeline:
                            "--camera-height M, docs/robot_frame.md)")
         # per-track walking directions for the grid filter's cue (None: off)
         self.walking = WalkingDirections(dt=1.0 / c.fps) if c.walk_cue else None
+        self._odom_seen = False  # a frame has carried the robot's odometry pose (Frame.odom)
         overrides = {k: v for k, v in (("match_iou", c.match_iou), ("max_misses", c.max_misses),
                                        ("min_hits", c.min_hits), ("recover_max_misses", c.recover_max_misses),
                                        ("recover_dist", c.recover_dist))
@@ -263,7 +264,7 @@ class Pipeline:
         with timer.measure("smooth"):
             cut = cut_by_edge_mask(np.array([t.box for t in tracks], np.float64).reshape(-1, 4),
                                    frame.image.shape[:2])
-            walks = self._walks(tracks, frame.image.shape[:2]) if self.walking is not None else {}
+            walks = self._walks(tracks, frame.image.shape[:2], frame.odom) if self.walking is not None else {}
             persons = [self._person(t, estimates.get(t.id), bool(k), t.id in estimates, walks.get(t.id))
                        for t, k in zip(tracks, cut)]
             reported = {t.id for t in tracks}
@@ -292,12 +293,21 @@ class Pipeline:
             self._process_end = time.perf_counter()
         return result
 
-    def _walks(self, tracks: list[Track], frame_hw: tuple[int, int]) -> dict:
+    def _walks(self, tracks: list[Track], frame_hw: tuple[int, int], odom) -> dict:
         """This frame's walking cues (runtime/robot/walking.py) from the feet of the boxes the detector saw (a
-        predicted box gives none: its motion is the tracker's own)."""
+        predicted box gives none: its motion is the tracker's own), in the odometry frame when the frame has the
+        robot's pose (once a frame has had one, a frame without gives no positions)."""
         ground, ray_yaw = self.robot.feet_on_ground([t.box for t in tracks], frame_hw)
         ground[[t.misses > 0 for t in tracks]] = np.nan
-        return self.walking.observe(self.frames, [t.id for t in tracks], ground, ray_yaw)
+        frame_yaw = 0.0
+        if odom is not None:  # into the odometry frame, which does not move with the robot (walking.py docstring)
+            self._odom_seen = True
+            c, s = math.cos(odom.yaw), math.sin(odom.yaw)
+            ground = ground @ np.array([[c, s], [-s, c]]) + np.array([odom.x, odom.y])
+            frame_yaw = odom.yaw
+        elif self._odom_seen:  # odometry missing on this frame: its positions are in another frame
+            ground[:] = np.nan
+        return self.walking.observe(self.frames, [t.id for t in tracks], ground, ray_yaw, frame_yaw)
 
     def _person(self, track: Track, est: Estimate | None, cut: bool, ran: bool, walk=None) -> PersonResult:
         c = self.config

@@ -36,6 +36,18 @@ class Frame:
     # the aligned depth image matched to this frame (RGB-D bags), if any: a runtime.robot.DepthImage (typed Any
     # here so that the hall never imports a wing)
     depth: Any = None
+    # the robot base's pose in its odometry frame at this frame's stamp (bags with --odom-topic), if any: what
+    # takes the robot's own motion out of the walking cue (runtime/robot/walking.py)
+    odom: PlanarPose | None = None
+
+
+@dataclass(frozen=True)
+class PlanarPose:
+    """A pose on the ground plane: x, y (metres) and yaw (radians, counter-clockwise), REP-103."""
+
+    x: float
+    y: float
+    yaw: float
 
 
 @dataclass

@@ -111,3 +111,70 @@ def test_walk_cue_needs_the_robot_stage_and_the_grid(hoe_model_tiny):
         Pipeline(hoe_model_tiny, Walker(), warn_untrained=False, config=PipelineConfig(walk_cue=True, shared_pool=False))
     with pytest.raises(HoeError, match="grid"):
         PipelineConfig(walk_cue=True, temporal="paper")
+
+
+# ------------------------------------------------------------------ odometry: a robot that turns
+
+OMEGA = 0.5  # rad/s, the robot turning in place (counter-clockwise)
+
+
+class SeenFromTurningRobot:
+    """Boxes of a person at a fixed world point (or walking), seen from a robot at the origin turning at OMEGA:
+    in the robot frame p_r = R(-yaw) p_world, yaw = OMEGA t."""
+
+    def __init__(self, world_at):
+        self.world_at = world_at
+
+    def __call__(self, frame):
+        yaw = OMEGA * frame.index / FPS
+        wx, wy = self.world_at(frame.index)
+        x = math.cos(yaw) * wx + math.sin(yaw) * wy
+        y = -math.sin(yaw) * wx + math.cos(yaw) * wy
+        u = W / 2 - F * y / x
+        half = 0.5 * F * 0.5 / x
+        box = [u - half, H / 2 - F * (1.7 - CAM_H) / x, u + half, H / 2 + F * CAM_H / x]
+        return Detections(np.array([box], np.float32), np.array([0.9], np.float32))
+
+    def warmup(self, frame_hw, runs=2):
+        pass
+
+
+def cues_seen(model, world_at, with_odom):
+    from runtime.types import PlanarPose
+
+    pipe = Pipeline(model, SeenFromTurningRobot(world_at), robot=robot(), warn_untrained=False,
+                    config=PipelineConfig(fps=FPS, walk_cue=True, shared_pool=False))
+    seen, observe = [], pipe.walking.observe
+
+    def spy(*a, **kw):
+        out = observe(*a, **kw)
+        seen.append(out.get(1))
+        return out
+
+    pipe.walking.observe = spy
+    img = np.full((H, W, 3), 90, np.uint8)
+    for k in range(20):
+        odom = PlanarPose(0.0, 0.0, OMEGA * k / FPS) if with_odom else None
+        pipe.process(Frame(image=img, index=k, time_s=k / FPS, odom=odom))
+    return seen
+
+
+def test_odometry_keeps_a_turning_robot_from_inventing_a_walk(hoe_model_tiny):
+    # a person standing 3 m ahead: turning at 0.5 rad/s the robot sees them sweep sideways at 1.5 m/s
+    still = lambda k: (3.0, 0.0)  # noqa: E731
+    assert sum(c is not None for c in cues_seen(hoe_model_tiny, still, False)) > 5
+    assert all(c is None for c in cues_seen(hoe_model_tiny, still, True))
+
+
+def test_odometry_gives_a_walkers_true_heading_from_a_turning_robot(hoe_model_tiny):
+    # a person walking along world +y at 1.2 m/s, 4 m ahead of the start: faces world yaw 90 deg. In the robot
+    # frame at yaw r their yaw is 90 - r, their bearing b = atan2(y_r, x_r): MEBOW heading = 90 - r - b
+    walker = lambda k: (4.0, -1.0 + SPEED * k / FPS)  # noqa: E731
+    seen = cues_seen(hoe_model_tiny, walker, True)
+    k = 19
+    r = OMEGA * k / FPS
+    wx, wy = walker(k)
+    b = math.atan2(-math.sin(r) * wx + math.cos(r) * wy, math.cos(r) * wx + math.sin(r) * wy)
+    want = (90.0 - math.degrees(r) - math.degrees(b)) % 360.0
+    assert seen[k] is not None and abs((seen[k].heading_deg - want + 180.0) % 360.0 - 180.0) < 1.0
+    assert seen[k].speed_mps == pytest.approx(SPEED, abs=0.05)

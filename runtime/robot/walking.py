@@ -21,9 +21,11 @@ feet are at or above the horizon gives none), at frame times t_i = ordinal_i * d
    viewing ray through the box centre, docs/robot_frame.md), heading = degrees(psi - ray_yaw) mod 360, the
    inverse of the robot-frame stage's yaw = ray_yaw + radians(heading).
 
-The positions are in the camera's frame on the robot, so the velocity is the person's motion relative to
-the camera: the cue is right for a camera that does not move. On a moving robot it needs the robot's own
-motion taken out (odometry), which the runtime does not read: that is why the cue is off by default.
+The positions must be in a frame that does not move. Without odometry they are the robot frame's, so the
+velocity is the person's motion relative to the camera: right for a camera that does not move, wrong on a
+moving robot (turning in place makes a standing person sweep sideways). With the robot's odometry pose
+(x_o, y_o, yaw_o) on each frame (``Frame.odom``) the pipeline hands in p_odom = R(yaw_o) p + (x_o, y_o) and
+``frame_yaw`` = yaw_o, and the direction comes back into this frame's robot frame as psi - yaw_o before step 3.
 """
 from __future__ import annotations
 
@@ -58,9 +60,11 @@ class WalkingDirections:
         self.min_speed, self.min_z = float(min_speed_mps), float(min_z)
         self._hist: dict[int, deque] = {}
 
-    def observe(self, ordinal: int, ids, positions, ray_yaw) -> dict[int, WalkCue]:
-        """This frame's tracks: ``ids``, their ground positions (N, 2), NaN where there is none, and the yaw of
-        the ray through each box centre (N,), radians. Returns the cue of every track that has one."""
+    def observe(self, ordinal: int, ids, positions, ray_yaw, frame_yaw: float = 0.0) -> dict[int, WalkCue]:
+        """This frame's tracks: ``ids``, their ground positions (N, 2) in a frame that does not move, NaN where
+        there is none, the yaw of the ray through each box centre (N,) in the robot frame, and the robot frame's
+        yaw in the positions' frame (radians; 0 when the positions are the robot frame's own). Returns the cue
+        of every track that has one."""
         pos = np.asarray(positions, np.float64).reshape(-1, 2)
         out: dict[int, WalkCue] = {}
         for k, tid in enumerate(ids):
@@ -69,7 +73,7 @@ class WalkingDirections:
                 hist.append((int(ordinal), float(pos[k, 0]), float(pos[k, 1])))
             while hist and hist[0][0] <= ordinal - self.window:
                 hist.popleft()
-            cue = self._cue(hist, ordinal, float(ray_yaw[k]))
+            cue = self._cue(hist, ordinal, float(ray_yaw[k]) + float(frame_yaw))
             if cue is not None:
                 out[int(tid)] = cue
         return out

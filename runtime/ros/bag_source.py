@@ -30,6 +30,10 @@ one has ``depth`` None. Refused while opening: another encoding, a depth image t
 the colour image without a depth calibration, and a bag in which no colour frame has a depth frame within
 the tolerance (the stamps are scanned as far as the first match, the whole bag when there is none).
 
+Odometry (``odom_topic``, for the walking cue): a ``nav_msgs/msg/Odometry`` topic read whole while opening,
+each frame's ``odom`` the robot's planar pose at the frame's stamp (runtime/ros/bag_odometry.py), None where
+the odometry has a gap.
+
 Bad input: everything found while opening (a path that is no bag, a missing or non-image topic, an
 encoding that is not a camera image, a size that does not add up, an absurd size, a CameraInfo without
 focal length) is one ``HoeError`` line before any output is created. While opening, the first
@@ -50,6 +54,7 @@ import cv2
 import numpy as np
 
 from runtime.errors import HoeError, first_line
+from runtime.ros.bag_odometry import check_overlap, read_odometry
 from runtime.io import DEFAULT_IMAGE_FPS, ClosingSource, PrefetchSource, SourceInfo, StreamBrokenError
 from runtime.robot import CameraIntrinsics, DepthImage, StampMatcher, any_match, check_scalable
 from runtime.types import Frame
@@ -211,7 +216,7 @@ class BagSource:
 
     def __init__(self, path: str | Path, topic: str | None = None, camera_info_topic: str | None = None,
                  fps: float | None = None, depth_topic: str | None = None,
-                 depth_camera_info_topic: str | None = None):
+                 depth_camera_info_topic: str | None = None, odom_topic: str | None = None):
         self.path = Path(path)
         AnyReader, typestore, self._convert = _rosbags()
         if not self.path.exists():
@@ -227,6 +232,8 @@ class BagSource:
         self.camera_info: CameraIntrinsics | None = None
         self.depth_topic, self.depth_camera_info, self._depth_reader = depth_topic, None, None
         self.depth_matched = 0  # colour frames handed out with a matched depth image
+        self.odometry = None  # the odom topic's poses (runtime/ros/bag_odometry.py), with odom_topic
+        self.odom_matched = 0  # colour frames handed out with an odometry pose
         self._open_reader = lambda: AnyReader([self.path], default_typestore=typestore)
         try:
             reader = self._open_reader()
@@ -241,6 +248,8 @@ class BagSource:
                 raise HoeError("--depth-camera-info-topic needs --depth-topic")
             if depth_topic is not None:
                 self._open_depth(depth_topic, depth_camera_info_topic)
+            if odom_topic is not None:
+                self._open_odometry(odom_topic)
         except BaseException:
             self.close()
             raise
@@ -296,6 +305,21 @@ class BagSource:
             fps = est if math.isfinite(est) and 0 < est <= 1000 else DEFAULT_IMAGE_FPS
         h, w = self._first[1].shape[:2]
         self.info = SourceInfo("bag", f"{self.path} {topic}", float(fps), w, h, count, self.camera_info)
+
+    def _open_odometry(self, topic: str) -> None:
+        """The odometry topic, read whole on a reader of its own (runtime/ros/bag_odometry.py)."""
+        by_topic: dict[str, list] = {}
+        for c in self._reader.connections:
+            by_topic.setdefault(c.topic, []).append(c)
+        reader = self._open_reader()
+        reader.open()
+        try:
+            self.odometry = read_odometry(reader, by_topic, topic, str(self.path), self._key)
+        finally:
+            reader.close()
+        span = int(1e9 * self.info.frame_count / self.info.fps)
+        check_overlap(self.odometry, self._t0, self._t0 + span, topic, str(self.path))
+        self.odom_topic = topic
 
     def _open_depth(self, topic: str, info_topic: str | None) -> None:
         """The depth topic's checks while opening (module docstring, Depth)."""
@@ -408,9 +432,12 @@ class BagSource:
                     image = self._decode(msg, index)
                 stamp = _stamp_ns(msg)
                 t = (log_ns if self._use_log_time else stamp) - self._t0
-                depth = self._depth_for(matcher, self._key(msg, log_ns, self._use_log_time))
+                key = self._key(msg, log_ns, self._use_log_time)
+                depth = self._depth_for(matcher, key)
+                odom = None if self.odometry is None else self.odometry.pose_at(key)
+                self.odom_matched += odom is not None
                 yield Frame(image=image, index=index, time_s=t / 1e9, stamp_ns=stamp, frame_id=str(msg.header.frame_id),
-                            depth=depth)
+                            depth=depth, odom=odom)
                 index += 1
         except ImageMessageError as e:
             raise StreamBrokenError(f"{e}; frames 0-{index - 1} were processed", index) from None
@@ -437,10 +464,12 @@ class BagSource:
 
 def open_bag(path: str | Path, topic: str | None = None, camera_info_topic: str | None = None,
              fps: float | None = None, prefetch: bool = False, prefetch_depth: int = 4,
-             depth_topic: str | None = None, depth_camera_info_topic: str | None = None):
+             depth_topic: str | None = None, depth_camera_info_topic: str | None = None,
+             odom_topic: str | None = None):
     """A ``BagSource`` ready for ``with``, on a reader thread that decodes ahead when ``prefetch``.
 
     The result has ``.info``, ``.camera_info``, ``.dropped_frames`` (None: a bag drops nothing) and
-    ``.close()``, like ``runtime.io.sources.open_source``'s. With ``depth_topic`` its frames carry ``depth``."""
-    src = BagSource(path, topic, camera_info_topic, fps, depth_topic, depth_camera_info_topic)
+    ``.close()``, like ``runtime.io.sources.open_source``'s. With ``depth_topic`` its frames carry ``depth``, with
+    ``odom_topic`` ``odom`` (runtime/ros/bag_odometry.py)."""
+    src = BagSource(path, topic, camera_info_topic, fps, depth_topic, depth_camera_info_topic, odom_topic)
     return ClosingSource(PrefetchSource(src, prefetch_depth) if prefetch else src)
