@@ -12,10 +12,11 @@
 3. replay: every filter of runtime/hoe/temporal_filters.py on the recorded estimates, and ``grid+walk``, the
    grid filter with the walking cue (runtime/robot/walking.py; the clips' camera stands still, so the cue's
    assumption holds: the ground positions come from the recorded boxes through the clips' camera, 0.6 m up,
-   focal 380 px, level), with the pipeline's own smoothing step (create a smoother when a track is first reported, update it with the frame's
-   estimate or coast it, coast the unreported ones, drop the removed ones). Replaying the pipeline's own
-   filter must reproduce its smoothed_deg exactly (a second run with ``walk_cue`` on checks the grid+walk
-   replay the same way): checked on every clip recorded with the current filter code (records are cached per model file and keep the code's hash), so the replayed numbers are the
+   focal 380 px, level), with the pipeline's own smoothing step (create a smoother when a track is first
+   reported, update it with the frame's estimate or coast it, coast the unreported ones, drop the removed
+   ones). Replaying the pipeline's own filter must reproduce its smoothed_deg exactly (a second run with
+   ``walk_cue`` on checks the grid+walk replay the same way): checked on every clip recorded with the current
+   filter code (records are cached per model file and keep the code's hash), so the replayed numbers are the
    pipeline's;
 4. score: on frames where the figure is visible and reported (the demo's rule: the first person), MAE per
    phase and overall of raw (deg_continuous), gated (the paper's pick) and each filter's smoothed heading
@@ -36,14 +37,15 @@ import numpy as np
 
 from runtime.errors import CommandParser, guarded_main
 from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS, make_smoother
-from runtime.robot.walking import WalkingDirections
 from runtime.metrics import angular_error_deg, format_phase_table, phase_mae_table
+from runtime.robot.walking import WalkingDirections
 
 DEFAULT_SEEDS = (0, 1, 2, 3, 4, 5)
 FPS_CYCLE = (10.0, 15.0, 30.0)
 WALK = "grid+walk"  # the grid filter with the walking cue (module docstring, step 3)
 REPORTED = (*TEMPORAL_FILTERS, WALK)
-CLIP_FOCAL_PX, CLIP_CAMERA_HEIGHT_M = 380.0, 0.6  # the synthetic clips' camera (export/synthetic/video.py, heading_clips)
+# the synthetic clips' camera (export/synthetic/video.py, bench/worlds/heading_clips.py)
+CLIP_FOCAL_PX, CLIP_CAMERA_HEIGHT_M = 380.0, 0.6
 
 
 def clip_robot(frame_hw):

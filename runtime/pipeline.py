@@ -147,7 +147,9 @@ class Pipeline:
 
     def __init__(self, hoe_model: str | Path | HoeEstimator, detector: str | Path | PersonSource,
                  device: str = "cpu", config: PipelineConfig | None = None, warn_untrained: bool = True,
-                 robot: RobotFrame | None = None):
+                 robot: RobotFrame | None = None, robot_later: bool = False):
+        """``robot_later``: the robot stage is set afterwards (``pipe.robot = ...``: the ROS node, once camera_info
+        arrives); until then ``walk_cue`` gives no cue."""
         self.config = config or PipelineConfig()
         c = self.config
         self.device = device
@@ -166,7 +168,7 @@ class Pipeline:
                            f"returning Detections; with a warmup method), got {type(detector).__name__}")
         self.source: PersonSource = detector
         self.robot = robot  # the robot-frame stage (camera geometry, follow target), when given
-        if c.walk_cue and robot is None:
+        if c.walk_cue and robot is None and not robot_later:
             raise HoeError("the walking cue needs the camera's geometry: give the robot frame (--camera-info FILE and "
                            "--camera-height M, docs/robot_frame.md)")
         # per-track walking directions for the grid filter's cue (None: off)
@@ -264,7 +266,8 @@ class Pipeline:
         with timer.measure("smooth"):
             cut = cut_by_edge_mask(np.array([t.box for t in tracks], np.float64).reshape(-1, 4),
                                    frame.image.shape[:2])
-            walks = self._walks(tracks, frame.image.shape[:2], frame.odom) if self.walking is not None else {}
+            walks = (self._walks(tracks, frame.image.shape[:2], frame.odom)
+                     if self.walking is not None and self.robot is not None else {})
             persons = [self._person(t, estimates.get(t.id), bool(k), t.id in estimates, walks.get(t.id))
                        for t, k in zip(tracks, cut)]
             reported = {t.id for t in tracks}

@@ -108,7 +108,8 @@ def test_walk_cue_holds_a_one_second_flip_that_the_plain_grid_follows(hoe_model_
 
 def test_walk_cue_needs_the_robot_stage_and_the_grid(hoe_model_tiny):
     with pytest.raises(HoeError, match="geometry"):
-        Pipeline(hoe_model_tiny, Walker(), warn_untrained=False, config=PipelineConfig(walk_cue=True, shared_pool=False))
+        Pipeline(hoe_model_tiny, Walker(), warn_untrained=False,
+                 config=PipelineConfig(walk_cue=True, shared_pool=False))
     with pytest.raises(HoeError, match="grid"):
         PipelineConfig(walk_cue=True, temporal="paper")
 

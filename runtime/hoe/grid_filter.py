@@ -28,7 +28,8 @@ Update with the model's distribution p (N bins) and confidence c:
 Walking cue (``walking(heading, speed)``, runtime/robot/walking.py measures it; off unless the pipeline's
 ``walk_cue`` is on): a person walking at ground speed s is taken to face the walk's heading psi, up to a von
 Mises spread and a floor for the ones who do not (a side step, walking backwards):
-  W_j = walk_floor + (1 - walk_floor) exp(kappa (cos(theta_j - psi) - 1)),  kappa = walk_kappa min(1, s / walk_ref_speed),
+  W_j = walk_floor + (1 - walk_floor) exp(kappa (cos(theta_j - psi) - 1)),
+  kappa = walk_kappa min(1, s / walk_ref_speed),
   g[k, j] <- g[k, j] W_j, then normalise (after this frame's update or prediction). A flip then has the model
 alone against the walk: at kappa 4, W is 0.59 at 30 deg from the walk, 0.04 at 90 deg and the floor (0.02) at
 180 deg.
@@ -78,7 +79,8 @@ class GridHeadingFilter:
         if not (walk_kappa >= 0 and 0 < walk_floor <= 1 and walk_ref_speed_mps > 0):
             raise ValueError(f"need walk_kappa >= 0, 0 < walk_floor <= 1, walk_ref_speed_mps > 0; got {walk_kappa}, "
                              f"{walk_floor}, {walk_ref_speed_mps}")
-        self.walk_kappa, self.walk_floor, self.walk_ref = float(walk_kappa), float(walk_floor), float(walk_ref_speed_mps)
+        self.walk_kappa, self.walk_floor = float(walk_kappa), float(walk_floor)
+        self.walk_ref = float(walk_ref_speed_mps)
         self.half = max(1, int(round(half_window_deg / self.width)))
         self.theta = np.arange(self.n) * self.width + self.offset  # bin centres, degrees
         self.rates = (np.arange(2 * rate_cells + 1) - rate_cells) * float(rate_step_deg)  # deg/s

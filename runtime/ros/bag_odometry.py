@@ -36,6 +36,16 @@ def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def odometry_pose(msg) -> PlanarPose | None:
+    """The planar pose of a nav_msgs/Odometry message (rosbags' or rclpy's: the same fields), None when its
+    position or quaternion is not finite or the quaternion is zero."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    vals = (float(p.x), float(p.y), float(q.x), float(q.y), float(q.z), float(q.w))
+    if not all(math.isfinite(v) for v in vals) or not any(vals[2:]):
+        return None
+    return PlanarPose(vals[0], vals[1], quaternion_yaw(*vals[2:]))
+
+
 class OdometryTrack:
     """Every pose of one odometry topic, in stamp order (see the module docstring)."""
 
@@ -84,15 +94,14 @@ def read_odometry(reader, by_topic: dict, topic: str, where: str, stamp_ns) -> O
             msg = reader.deserialize(raw, conn.msgtype)
             if use_log is None:
                 use_log = int(msg.header.stamp.sec) == 0 and int(msg.header.stamp.nanosec) == 0
-            p, q = msg.pose.pose.position, msg.pose.pose.orientation
-            vals = (float(p.x), float(p.y), float(q.x), float(q.y), float(q.z), float(q.w))
-            if not all(math.isfinite(v) for v in vals) or not any(vals[2:]):
+            pose = odometry_pose(msg)
+            if pose is None:
                 raise HoeError(f"{where} {topic}: message {len(stamps)} has a pose that is not finite or a zero "
                                "quaternion: the odometry is broken")
             stamps.append(stamp_ns(msg, log_ns, use_log))
-            xs.append(vals[0])
-            ys.append(vals[1])
-            yaws.append(quaternion_yaw(*vals[2:]))
+            xs.append(pose.x)
+            ys.append(pose.y)
+            yaws.append(pose.yaw)
     except HoeError:
         raise
     except Exception as e:  # a message the library cannot deserialise

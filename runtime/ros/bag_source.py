@@ -54,9 +54,9 @@ import cv2
 import numpy as np
 
 from runtime.errors import HoeError, first_line
-from runtime.ros.bag_odometry import check_overlap, read_odometry
 from runtime.io import DEFAULT_IMAGE_FPS, ClosingSource, PrefetchSource, SourceInfo, StreamBrokenError
 from runtime.robot import CameraIntrinsics, DepthImage, StampMatcher, any_match, check_scalable
+from runtime.ros.bag_odometry import check_overlap, read_odometry
 from runtime.types import Frame
 
 IMAGE = "sensor_msgs/msg/Image"

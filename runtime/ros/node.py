@@ -40,6 +40,8 @@ INSTALL = "pip install 'parthoe-edge[ros2]' (ROS 2 Jazzy wheels, CPython 3.11 on
 # which only stores it, so the latest-frame rule below drops, and counts, what the worker had no time for;
 # with a middleware depth of 1 images overwritten there, unseen, would be dropped uncounted
 IMAGE_QOS_DEPTH = 5
+ODOM_QOS_DEPTH = 50  # odometry is small and fast (50-100 Hz): keep what comes in between two callbacks
+ODOM_KEEP = 400  # the newest odometry messages kept for matching images (4-8 s at 50-100 Hz)
 # output topic -> (module, class) of its rclpy message; detections/annotations: runtime.ros.interfaces
 OUTPUT_TYPES = {
     "people": ("geometry_msgs.msg", "PoseArray"),
@@ -78,6 +80,7 @@ class HoeNode:
         self._lock = threading.Condition()
         self._queue: deque = deque(maxlen=s.queue_depth)
         self._depths: deque = deque(maxlen=8)
+        self._odoms: deque = deque(maxlen=ODOM_KEEP)  # (stamp ns, PlanarPose) of the newest odometry messages
         self.received = self.processed = self.dropped = self.bad_images = 0
         self._t0_ns: int | None = None
         self._last_image_t: float | None = None
@@ -116,6 +119,14 @@ class HoeNode:
         if s.use_depth:
             self.subs.append(self.node.create_subscription(_class("sensor_msgs.msg", "Image"), "depth",
                                                            self._on_depth, qos))
+        self.odom_topic = None
+        if s.values["use_odom"]:
+            try:
+                odom_cls = _class("nav_msgs.msg", "Odometry")
+            except ImportError:
+                raise HoeError(f"parameter use_odom needs nav_msgs: {INSTALL}") from None
+            self.subs.append(self.node.create_subscription(odom_cls, "odom", self._on_odom, ODOM_QOS_DEPTH))
+            self.odom_topic = self.subs[-1].topic_name
         offered = ", ".join(self.publishers[t][0].topic_name for t in self.publishers)
         self.log.info(f"model {s.model} on {s.device}; reading {self.image_topic}; publishing {offered}, /diagnostics")
         if cannot:
@@ -127,7 +138,8 @@ class HoeNode:
         # that comes in waits in the queue for the worker
         from runtime.pipeline import Pipeline
 
-        self.pipe = Pipeline(s.model, s.people, device=s.device, config=s.config, warn_untrained=False)
+        self.pipe = Pipeline(s.model, s.people, device=s.device, config=s.config, warn_untrained=False,
+                             robot_later=True)
         if not self.pipe.trained:
             self.log.warning(f"{s.model} is an UNTRAINED (random-init) model: its orientations are meaningless")
         self.pipe.warmup((480, 640))
@@ -169,6 +181,16 @@ class HoeNode:
     def _on_depth(self, msg) -> None:
         with self._lock:
             self._depths.append((io.stamp_ns(msg), msg))
+
+    def _on_odom(self, msg) -> None:
+        from runtime.ros.bag_odometry import odometry_pose
+
+        pose = odometry_pose(msg)
+        if pose is None:
+            self.warnings.warn("odom_bad", f"an odometry message on {self.odom_topic} has a broken pose; skipped")
+            return
+        with self._lock:
+            self._odoms.append((io.stamp_ns(msg), pose))
 
     # ------------------------------------------------------------------ the worker
 
@@ -227,6 +249,24 @@ class HoeNode:
         self.warnings.recovered("depth", "depth images readable again", self.log.info)
         return DepthImage(metres, None, d_stamp)
 
+    def _odom_for(self, stamp: int):
+        """The robot's pose at the image's stamp from the newest odometry (runtime/ros/bag_odometry.py's
+        interpolation); None, with a warning, when the odometry does not reach it."""
+        from runtime.ros.bag_odometry import OdometryTrack
+
+        with self._lock:
+            odoms = list(self._odoms)
+        pose = None
+        if odoms:
+            pose = OdometryTrack([t for t, _ in odoms], [p.x for _, p in odoms], [p.y for _, p in odoms],
+                                 [p.yaw for _, p in odoms]).pose_at(stamp)
+        if pose is None:
+            self.warnings.warn("odom", f"no odometry on {self.odom_topic} near this image's stamp: the walking cue "
+                               "pauses (is the odometry running, on the images' clock?)")
+        else:
+            self.warnings.recovered("odom", f"odometry on {self.odom_topic} again", self.log.info)
+        return pose
+
     def _process(self, msg, recv_t: float, index: int, t0_ns: int) -> None:
         from dataclasses import replace
 
@@ -241,6 +281,8 @@ class HoeNode:
         self.warnings.recovered("image", f"images on {self.image_topic} readable again", self.log.info)
         if self.settings.use_depth:
             frame = replace(frame, depth=self._depth_for(frame.stamp_ns))
+        if self.odom_topic is not None:
+            frame = replace(frame, odom=self._odom_for(frame.stamp_ns))
         result = self.pipe.process(frame)
         first_pub_ns = None
         robot_frame_id = self.node.get_parameter("robot_frame_id").value  # may change at run time

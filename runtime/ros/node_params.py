@@ -60,6 +60,10 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     "camera_yaw_deg": (0.0, "camera yaw on the robot, degrees, counter-clockwise"),
     "camera_pose": ([], "X Y Z ROLL PITCH YAW of the camera on the robot base (metres, degrees; [] = not given)"),
     "use_depth": (False, "positions from the aligned depth image (topic depth, 16UC1 mm or 32FC1 m)"),
+    "walk_cue": (False, "each person's walking direction on the ground as a heading cue (grid filter; needs the "
+                        "mounting; a camera that does not move, or use_odom; hoe-infer --walk-cue)"),
+    "use_odom": (False, "subscribe to odom (nav_msgs/Odometry): takes the robot's own motion out of the walking cue "
+                        "(hoe-infer --odom-topic)"),
     "depth_noise": (0.01, "the depth sensor's 1-sigma is K * depth^2 (1/m)"),
     "follow": ("", "behind (eq. 7) or front (eq. 8): publish follow_target; empty = no target"),
     "follow_distance": (1.0, "distance of the target pose from the person, metres"),
@@ -94,7 +98,8 @@ class NodeSettings:
 
 def param_message(text: str) -> str:
     """A hoe-infer message with its ``--flag-name`` spelled as the parameter ``flag_name``."""
-    flags = {"--camera-info": "camera_info_file", "--boxes": "boxes_file", "--depth-topic": "use_depth"}
+    flags = {"--camera-info": "camera_info_file", "--boxes": "boxes_file", "--depth-topic": "use_depth",
+             "--odom-topic": "use_odom"}
     return re.sub(r"--[a-z][a-z-]*", lambda m: flags.get(m.group(0), m.group(0)[2:].replace("-", "_")), text)
 
 
@@ -190,7 +195,7 @@ def read_parameters(node) -> NodeSettings:
                                 kalman_accel_std_deg=v["kalman_accel_std_deg"],
                                 kalman_gate_chi2=v["kalman_gate_chi2"] or None, temporal=v["temporal"],
                                 hoe_schedule=v["hoe_schedule"], target_fps=v["target_fps"] or None,
-                                **(RECOVERY_ON if v["track_recovery"] else {}))
+                                walk_cue=v["walk_cue"], **(RECOVERY_ON if v["track_recovery"] else {}))
     except HoeError as e:
         text = param_message(str(e)).replace("HOE schedule", "hoe_schedule")
         raise HoeError(f"parameter refused: {text}") from None
@@ -215,7 +220,9 @@ def read_parameters(node) -> NodeSettings:
         camera_pitch_deg=v["camera_pitch_deg"], camera_yaw_deg=v["camera_yaw_deg"],
         camera_pose=v["camera_pose"] or None, follow=v["follow"] or None, follow_distance=v["follow_distance"],
         follow_id=v["follow_id"] or None, depth_noise=v["depth_noise"], depth_topic="depth" if v["use_depth"] else None,
-        bag=None)
+        walk_cue=v["walk_cue"], bag=None)
+    if v["use_odom"] and not v["walk_cue"]:
+        raise HoeError("parameter use_odom is read for the walking cue: add -p walk_cue:=true")
     if robot_args.camera_height is not None and robot_args.camera_height < 0:
         raise HoeError(f"parameter camera_height must be above the ground (> 0 m), got {robot_args.camera_height}")
     return NodeSettings(model=v["model"], people=people, device=v["device"], config=config, robot_args=robot_args,
@@ -231,8 +238,8 @@ def robot_stage(settings: NodeSettings, intrinsics):
 
     args = settings.robot_args
     if not settings.mount_given:
-        if args.follow or args.follow_id is not None or args.depth_topic:
-            raise HoeError("parameters follow, follow_id and use_depth need the camera's mounting: give "
+        if args.follow or args.follow_id is not None or args.depth_topic or args.walk_cue:
+            raise HoeError("parameters follow, follow_id, use_depth and walk_cue need the camera's mounting: give "
                            "camera_height (and camera_pitch_deg, camera_yaw_deg) or camera_pose")
         return None
     source = SimpleNamespace(info=SimpleNamespace(camera_info=intrinsics))

@@ -108,8 +108,8 @@ def test_bad_odometry_input_is_one_line_each(tmp_path, capsys):
     cases = [
         (["--bag", good, *base, *geo, "--odom-topic", "/nope"], "has no topic /nope; its Odometry topics: /odom",
          EXIT_ERROR),
-        (["--bag", good, *base, *geo, "--odom-topic", "/cam"], "carries sensor_msgs/msg/Image, not nav_msgs/msg/Odometry",
-         EXIT_ERROR),
+        (["--bag", good, *base, *geo, "--odom-topic", "/cam"],
+         "carries sensor_msgs/msg/Image, not nav_msgs/msg/Odometry", EXIT_ERROR),
         (["--bag", late, *base, *geo, "--odom-topic", "/odom"], "does not overlap the images", EXIT_ERROR),
         (["--bag", good, *base, "--odom-topic", "/odom"], "--odom-topic is read for the walking cue: add --walk-cue",
          EXIT_USAGE),

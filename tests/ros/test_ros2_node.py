@@ -394,3 +394,44 @@ def test_without_the_interfaces_the_node_says_which_topics_it_cannot_offer(tmp_p
     assert "cannot offer detections, annotations" in out and "hoe-ros2 --build-interfaces" in out
     assert "publishing /people" in out and "/detections" not in out.split("publishing", 1)[1].split("\n")[0]
     assert len([ln for ln in out.splitlines() if ln.startswith("error:")]) == 1 and "Traceback" not in out
+
+
+def test_walk_cue_with_odometry_matches_images_to_poses_and_warns_when_it_stops(tmp_path, hoe_model_tiny,
+                                                                               client_factory):
+    """walk_cue + use_odom: odometry published on odom (50 Hz stamps around each image's) is matched, so no
+    warning; images whose stamps the odometry no longer reaches: one warning that the cue pauses, frames still
+    published; odometry again: the recovery line."""
+    Odometry = pytest.importorskip("nav_msgs.msg").Odometry  # the [ros2] extra's nav_msgs wheel
+
+    domain = new_domain()
+    c = client_factory(domain)
+    odom_pub = c.node.create_publisher(Odometry, "odom", 50)
+    cam = tmp_path / "cam.yaml"
+    cam.write_text("image_width: 320\nimage_height: 240\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+                   f"  data: {K}\n")
+    boxes = write_small_video_boxes(tmp_path / "b.jsonl", 20)
+    node = start_node(domain, {"model": hoe_model_tiny, "boxes_file": boxes, "walk_cue": True, "use_odom": True,
+                               "camera_height": 1.2, "camera_info_file": cam, "fps": 10.0})
+
+    def odometry(stamp):
+        for dt in (-20_000_000, 0, 20_000_000):
+            m = Odometry()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp + dt, 1_000_000_000)
+            m.pose.pose.orientation.w = 1.0
+            odom_pub.publish(m)
+        time.sleep(0.05)
+
+    try:
+        assert c.wait_connected(60), log_text(node)
+        stamps = [T0 + k * PERIOD for k in range(12)]
+        frames = [small_video_frame(k) for k in range(12)]
+        publish_lockstep(c, frames[:6], stamps[:6], before=lambda image, stamp: odometry(stamp))
+        assert "no odometry" not in log_text(node)
+        publish_lockstep(c, frames[6:9], stamps[6:9])  # the odometry stopped at frame 5's stamp
+        assert wait_until(lambda: log_text(node).count("no odometry on /odom near this image's stamp") == 1, 5)
+        publish_lockstep(c, frames[9:], stamps[9:], before=lambda image, stamp: odometry(stamp))
+        assert wait_until(lambda: "odometry on /odom again" in log_text(node), 5)
+        assert c.count("results") == 12
+    finally:
+        rc = stop_node(node)
+    assert rc == EXIT_INTERRUPTED and "Traceback" not in log_text(node)

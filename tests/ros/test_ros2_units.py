@@ -119,6 +119,8 @@ def test_boxes_from_a_topic_are_matched_by_stamp():
     ({"temporal": "median"}, "temporal must be one of"),
     ({"hoe_schedule": "every:0"}, "hoe_schedule 'every:0' is not one of"),
     ({"target_fps": -5.0}, "target_fps must be a positive number"),
+    ({"walk_cue": True, "temporal": "paper"}, "the walking cue is used by the grid filter only"),
+    ({"use_odom": True}, "parameter use_odom is read for the walking cue: add -p walk_cue:=true"),
 ])
 def test_a_wrong_parameter_value_is_refused_naming_it(tmp_path, params, named):
     base = {"model": "m.onnx", "boxes_file": str(write_boxes(tmp_path))}
@@ -132,6 +134,7 @@ def test_a_wrong_parameter_value_is_refused_naming_it(tmp_path, params, named):
     ({"camera_pose": [0.0, 0.0, 1.0]}, "camera_pose takes 6 values"),  # cli._robot_stage's, renamed
     ({"camera_pose": [0.0, 0.0, 1.0, 0.0, 0.0, 0.0], "camera_height": 1.0}, "camera_height"),
     ({"follow": "behind"}, "need the camera's mounting"),
+    ({"walk_cue": True}, "walk_cue need the camera's mounting"),
     ({"follow_distance": -1.0, "camera_height": 1.2, "follow": "behind"}, "follow_distance must be a positive"),
 ])
 def test_a_wrong_geometry_parameter_is_refused_naming_it(tmp_path, params, named):
@@ -145,6 +148,8 @@ def test_a_wrong_geometry_parameter_is_refused_naming_it(tmp_path, params, named
 
 
 def test_parameters_build_the_pipeline_config_hoe_infer_would(tmp_path):
+    from runtime.robot.camera import CameraIntrinsics
+
     s = read_parameters(StaticParameters({"model": "m.onnx", "boxes_file": str(write_boxes(tmp_path)),
                                           "max_crops": 0, "threads": 0, "score_thr": 0.05, "kalman_gate_chi2": 0.0}))
     c = s.config
@@ -159,6 +164,10 @@ def test_parameters_build_the_pipeline_config_hoe_infer_would(tmp_path):
                                            "track_recovery": True}))
     assert (s2.config.temporal, s2.config.hoe_schedule, s2.config.target_fps) == ("paper", "all", 25.0)
     assert (s2.config.recover_max_misses, s2.config.recover_dist) == (10, 0.4)  # hoe-infer --track-recovery
+    assert not c.walk_cue
+    s3 = read_parameters(StaticParameters({"model": "m.onnx", "boxes_file": str(write_boxes(tmp_path)),
+                                           "walk_cue": True, "use_odom": True, "camera_height": 1.0}))
+    assert s3.config.walk_cue and robot_stage(s3, CameraIntrinsics(640, 480, 500.0, 500.0, 320.0, 240.0)) is not None
 
 
 def write_boxes(tmp_path):
