@@ -25,12 +25,12 @@ Update with the model's distribution p (N bins) and confidence c:
   (a flip), so one flipped frame scales the current mode by ``floor`` at worst instead of removing it. When
   the distribution is not given, p_j = exp(-wrap(theta_j - z)^2 / (2 fallback_std^2)) around the angle z.
 
-Walking cue (``walking(heading, speed)``, runtime/robot/walking.py measures it; off unless the pipeline's
-``walk_cue`` is on): a person walking at ground speed s is taken to face the walk's heading psi, up to a von
+Walking cue (``update(..., walk=(heading, speed))`` / ``predict(walk)``, runtime/robot/walking.py measures
+it; off unless the pipeline's ``walk_cue`` is on): a person walking at ground speed s is taken to face the walk's heading psi, up to a von
 Mises spread and a floor for the ones who do not (a side step, walking backwards):
   W_j = walk_floor + (1 - walk_floor) exp(kappa (cos(theta_j - psi) - 1)),
   kappa = walk_kappa min(1, s / walk_ref_speed),
-  g[k, j] <- g[k, j] W_j, then normalise (after this frame's update or prediction). A flip then has the model
+  g[k, j] <- g[k, j] W_j, then normalise (with this frame's likelihood, or after a prediction). A flip then has the model
 alone against the walk: at kappa 4, W is 0.59 at 30 deg from the walk, 0.04 at 90 deg and the floor (0.02) at
 180 deg.
 
@@ -114,11 +114,15 @@ class GridHeadingFilter:
         beta = self.temper * max(float(conf), self.min_conf)
         return self.floor + (1.0 - self.floor) * (p / p.max()) ** beta
 
-    def update(self, deg: float, conf: float, probs=None) -> float | None:
-        """Predict one frame, then multiply by this frame's likelihood; an unusable estimate only predicts."""
+    def update(self, deg: float, conf: float, probs=None, walk=None) -> float | None:
+        """Predict one frame, then multiply by this frame's likelihood (and the walking cue W when ``walk`` =
+        (heading deg, speed m/s) is given); an unusable estimate only predicts."""
         if not (_usable(deg) and _usable(conf)):
-            return self.predict()
+            return self.predict(walk)
         like = self.likelihood(deg, conf, probs)
+        w = self.walk_weight(*walk) if walk is not None else None
+        if w is not None:
+            like = like * w  # the same as multiplying after the update: normalising is linear
         if self.g is None:
             self.g = self._prior[:, None] * like[None, :]
         else:
@@ -131,23 +135,34 @@ class GridHeadingFilter:
         self.g /= total
         return self._read()
 
-    def walking(self, heading_deg: float, speed_mps: float) -> float | None:
-        """Multiply in the walking cue W of the module docstring (call after this frame's ``update`` or
-        ``predict``); returns the new read-out. No effect before the first measurement or on a bad cue."""
-        if self.g is None or not (_usable(heading_deg) and _usable(speed_mps) and speed_mps > 0):
-            return self.deg
+    def walk_weight(self, heading_deg: float, speed_mps: float) -> np.ndarray | None:
+        """W_j of the module docstring (N,), in [walk_floor, 1]; None for a cue that is not a number."""
+        if not (_usable(heading_deg) and _usable(speed_mps) and speed_mps > 0):
+            return None
         kappa = self.walk_kappa * min(1.0, float(speed_mps) / self.walk_ref)
-        w = self.walk_floor + (1.0 - self.walk_floor) * np.exp(kappa * (np.cos(np.deg2rad(self.theta - heading_deg))
-                                                                        - 1.0))
+        return self.walk_floor + (1.0 - self.walk_floor) * np.exp(
+            kappa * (np.cos(np.deg2rad(self.theta - heading_deg)) - 1.0))
+
+    def walking(self, heading_deg: float, speed_mps: float) -> float | None:
+        """Multiply the current table by the walking cue W alone (what ``update``/``predict`` do with ``walk``);
+        returns the new read-out. No effect before the first measurement or on a bad cue."""
+        w = self.walk_weight(heading_deg, speed_mps)
+        if self.g is None or w is None:
+            return self.deg
         self.g = self.g * w[None, :]
         self.g /= self.g.sum()  # W >= walk_floor > 0: the sum stays positive
         return self._read()
 
-    def predict(self) -> float | None:
-        """One frame without a measurement (None before the first one)."""
+    def predict(self, walk=None) -> float | None:
+        """One frame without a measurement (None before the first one); the walking cue multiplied in when
+        given."""
         if self.g is None:
             return None
         self._predict()
+        w = self.walk_weight(*walk) if walk is not None else None
+        if w is not None:
+            self.g = self.g * w[None, :]
+            self.g /= self.g.sum()
         return self._read()
 
     def reset(self) -> None:

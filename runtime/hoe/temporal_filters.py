@@ -4,7 +4,7 @@ Every smoother has the same small protocol (``HeadingSmoother``): ``update(deg, 
 frame with an estimate, ``coast(walk)`` once per frame without one, both returning the smoothed heading (None before
 the first usable estimate); ``update`` returns ``(gated_deg, smoothed_deg)``. ``walk`` is the person's walking
 direction on this frame (runtime/robot/walking.py ``WalkCue``, None without one): only the grid filter uses
-it (``GridHeadingFilter.walking``); the Kalman ones ignore it. ``std_deg`` is the smoothed
+it (``GridHeadingFilter``'s walking cue); the Kalman ones ignore it. ``std_deg`` is the smoothed
 heading's 1-sigma, ``gate`` the paper's ConfidenceGate (every smoother runs it, so ``gated_deg`` and the
 gate's pick age and confidence are reported whichever filter smooths). Estimates under ``min_confidence``
 are never used by the gate nor by the filter (they coast). Angles: degrees [0, 360), MEBOW convention.
@@ -132,16 +132,14 @@ class GridSmoother:
 
     def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
         pick = self.gate.update(deg, conf)
+        cue = None if walk is None else (walk.heading_deg, walk.speed_mps)
         if not _usable(deg, conf, self.min_confidence):
-            return None if pick is None else pick[0], self._walk(self.grid.predict(), walk)
-        return None if pick is None else pick[0], self._walk(self.grid.update(deg, conf, probs), walk)
+            return None if pick is None else pick[0], self.grid.predict(cue)
+        return None if pick is None else pick[0], self.grid.update(deg, conf, probs, cue)
 
     def coast(self, walk=None) -> float | None:
         self.gate.skip()
-        return self._walk(self.grid.predict(), walk)
-
-    def _walk(self, deg: float | None, walk) -> float | None:
-        return deg if walk is None else self.grid.walking(walk.heading_deg, walk.speed_mps)
+        return self.grid.predict(None if walk is None else (walk.heading_deg, walk.speed_mps))
 
     def reset(self) -> None:
         self.gate.reset()

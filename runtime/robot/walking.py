@@ -90,27 +90,37 @@ class WalkingDirections:
         n = len(hist)
         if n < max(3, (self.window + 1) // 2) or hist[-1][0] != ordinal:
             return None
-        a = np.asarray(hist, np.float64)
-        v, se = _slope(a[:, 0] * self.dt, a[:, 1:])
-        speed = float(math.hypot(v[0], v[1]))
+        vx, vy, se = _slope(hist, self.dt)
+        speed = math.hypot(vx, vy)
         if speed < self.min_speed or speed < self.min_z * se:
             return None
-        recent = a[a[:, 0] > ordinal - self.short]
-        if len(recent) < 2 or float(np.hypot(*_slope(recent[:, 0] * self.dt, recent[:, 1:])[0])) < self.min_speed:
+        recent = [h for h in hist if h[0] > ordinal - self.short]
+        if len(recent) < 2 or math.hypot(*_slope(recent, self.dt)[:2]) < self.min_speed:
             return None
-        heading = math.degrees(math.atan2(v[1], v[0]) - ray_yaw) % 360.0
+        heading = math.degrees(math.atan2(vy, vx) - ray_yaw) % 360.0
         return WalkCue(0.0 if heading >= 360.0 else heading, speed)
 
 
-def _slope(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares slope (2,) of p (n, 2) against t (n,) and its standard error (module docstring, step 1;
-    0 for two points)."""
-    tc = t - t.mean()
-    stt = float(tc @ tc)
-    v = tc @ (p - p.mean(axis=0)) / stt
-    n = len(t)
+def _slope(points, dt: float) -> tuple[float, float, float]:
+    """Least-squares slope (v_x, v_y) of the points' (ordinal, x, y) against t = ordinal * dt, and its standard
+    error (module docstring, step 1; 0 for two points). Plain floats: a window holds at most a few tens of
+    points, where numpy's per-call cost would be most of the time."""
+    n = len(points)
+    tm = sum(p[0] for p in points) * dt / n
+    xm = sum(p[1] for p in points) / n
+    ym = sum(p[2] for p in points) / n
+    stt = sxt = syt = 0.0
+    for o, x, y in points:
+        tc = o * dt - tm
+        stt += tc * tc
+        sxt += tc * (x - xm)
+        syt += tc * (y - ym)
+    vx, vy = sxt / stt, syt / stt
     if n <= 2:
-        return v, 0.0
-    res = p - p.mean(axis=0) - np.outer(tc, v)
-    var_axis = float((res * res).sum()) / (2 * (n - 2))
-    return v, math.sqrt(2.0 * var_axis / stt)
+        return vx, vy, 0.0
+    sse = 0.0
+    for o, x, y in points:
+        tc = o * dt - tm
+        sse += (x - xm - vx * tc) ** 2 + (y - ym - vy * tc) ** 2
+    var_axis = sse / (2 * (n - 2))
+    return vx, vy, math.sqrt(2.0 * var_axis / stt)
