@@ -22,7 +22,7 @@ from runtime.pipeline import Pipeline, PipelineConfig
 from runtime.types import Detections, Frame
 
 from conftest import REPO
-from tiny_models import brightness_model
+from tiny_models import AnsweringSession, brightness_model
 
 # the paper's rule, fed on every frame (the gate's window counts HOE frames; the default cadence is every:3)
 PAPER = {"temporal": "paper", "hoe_schedule": "all"}
@@ -42,30 +42,20 @@ EXPECTED_BINS = [2, 4, 4, 4, 10, 10, 10, 10, 10, 18, 22, 22, 22, 22, 22, None]
 UNDER = {2, 5, 7, 11, 12, 13, 14, 15}
 
 
-class ScriptedSession:
-    """A Session: the real file's inputs, outputs and metadata; ``run`` answers the next scripted estimate
-    (a one-hot orientation at that bin and that confidence) for every crop of the call."""
+class ScriptedSession(AnsweringSession):
+    """The real file's inputs, outputs and metadata; each call answers the next scripted estimate (a one-hot
+    orientation at that bin and that confidence) for every crop of the call."""
 
     def __init__(self, inner, script):
-        self.inner, self.script, self.calls = inner, list(script), 0
-        self.path = inner.path
+        super().__init__(inner)
+        self.script, self.calls = list(script), 0
 
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
-
-    def run(self, names, feeds):
-        n = int(next(iter(feeds.values())).shape[0])
-        if n == 0:
-            return self.inner.run(names, feeds)
+    def answer(self, n):
         k, conf = self.script[min(self.calls, len(self.script) - 1)]
         self.calls += 1
         probs = np.zeros((n, 72), np.float32)
         probs[:, k] = 1.0
-        out = {"orientation": probs, "confidence": np.full((n, 1), conf, np.float32)}
-        return [out[name] for name in names]
-
-    def prepare(self, batch_sizes):
-        pass
+        return probs, np.full(n, conf)
 
 
 class OnePerson:

@@ -22,6 +22,8 @@ from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
 from runtime.robot.frame import RobotFrame
 from runtime.types import Detections, Frame
 
+from tiny_models import AnsweringSession
+
 W, H, F, CAM_H = 320, 240, 200.0, 1.0
 X_AHEAD, Y0, SPEED, FPS = 4.0, -1.5, 1.2, 10.0
 FLIP = range(15, 25)
@@ -49,20 +51,15 @@ class Walker:
         pass
 
 
-class FlipSession:
-    """A Session answering, per call (one person, one call a frame from the track's first report), the true
-    heading as a one-hot, or on the flip frames 0.8 at the opposite bin and 0.2 at the true one."""
+class FlipSession(AnsweringSession):
+    """Answers, per call (one person, one call a frame from the track's first report), the true heading as a
+    one-hot, or on the flip frames 0.8 at the opposite bin and 0.2 at the true one; confidence 0.9."""
 
     def __init__(self, inner, frames):
-        self.inner, self.frames, self.path = inner, frames, inner.path
+        super().__init__(inner)
+        self.frames = frames
 
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
-
-    def run(self, names, feeds):
-        n = int(next(iter(feeds.values())).shape[0])
-        if n == 0:
-            return self.inner.run(names, feeds)
+    def answer(self, n):
         k = self.frames[0]
         true_bin = int(round(true_heading(k) / 5.0)) % 72
         probs = np.zeros((n, 72), np.float32)
@@ -70,11 +67,7 @@ class FlipSession:
             probs[:, (true_bin + 36) % 72], probs[:, true_bin] = 0.8, 0.2
         else:
             probs[:, true_bin] = 1.0
-        out = {"orientation": probs, "confidence": np.full((n, 1), 0.9, np.float32)}
-        return [out[name] for name in names]
-
-    def prepare(self, batch_sizes):
-        pass
+        return probs, np.full(n, 0.9)
 
 
 def robot():

@@ -37,3 +37,30 @@ def brightness_model(path):
         model.metadata_props.add(key=k, value=v)
     onnx.save(model, str(path))
     return path
+
+
+class AnsweringSession:
+    """A HOE Session (runtime/hoe/session.py's protocol) wrapping a real one: the file's inputs, outputs and
+    metadata, but ``run`` answers ``answer(n)`` -> (probs (n, bins), confidence (n,)) for a call of n crops.
+    Subclasses script the answer (tests/test_gate_pipeline.py, tests/test_walk_cue_pipeline.py)."""
+
+    def __init__(self, inner):
+        self.inner, self.path = inner, inner.path
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def answer(self, n: int):
+        raise NotImplementedError
+
+    def run(self, names, feeds):
+        n = int(next(iter(feeds.values())).shape[0])
+        if n == 0:
+            return self.inner.run(names, feeds)
+        probs, conf = self.answer(n)
+        out = {"orientation": np.asarray(probs, np.float32),
+               "confidence": np.asarray(conf, np.float32).reshape(n, 1)}
+        return [out[name] for name in names]
+
+    def prepare(self, batch_sizes):
+        pass

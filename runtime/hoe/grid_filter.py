@@ -25,14 +25,15 @@ Update with the model's distribution p (N bins) and confidence c:
   (a flip), so one flipped frame scales the current mode by ``floor`` at worst instead of removing it. When
   the distribution is not given, p_j = exp(-wrap(theta_j - z)^2 / (2 fallback_std^2)) around the angle z.
 
-Walking cue (``update(..., walk=(heading, speed))`` / ``predict(walk)``, runtime/robot/walking.py measures
-it; off unless the pipeline's ``walk_cue`` is on): a person walking at ground speed s is taken to face the walk's heading psi, up to a von
-Mises spread and a floor for the ones who do not (a side step, walking backwards):
+Walking cue (``update(..., walk=(heading, speed))`` / ``predict(walk)``; runtime/robot/walking.py measures
+it; off unless the pipeline's ``walk_cue`` is on): a person walking at ground speed s is taken to face the
+walk's heading psi, up to a von Mises spread and a floor for the ones who do not (a side step, walking
+backwards):
   W_j = walk_floor + (1 - walk_floor) exp(kappa (cos(theta_j - psi) - 1)),
   kappa = walk_kappa min(1, s / walk_ref_speed),
-  g[k, j] <- g[k, j] W_j, then normalise (with this frame's likelihood, or after a prediction). A flip then has the model
-alone against the walk: at kappa 4, W is 0.59 at 30 deg from the walk, 0.04 at 90 deg and the floor (0.02) at
-180 deg.
+  g[k, j] <- g[k, j] W_j, then normalise (with this frame's likelihood, or after a prediction).
+A flip then has the model alone against the walk: at kappa 4, W is 0.59 at 30 deg from the walk, 0.04 at
+90 deg and the floor (0.02) at 180 deg.
 
 Read-out: the heading marginal m_j = sum_k g[k, j]; its peak j*; the estimate is the circular mean of m
 over j* +- half_window. The 1-sigma (``spread``): ``circle`` (the default) takes the whole circle,

@@ -215,13 +215,21 @@ def run_cli(*args):
                           text=True, timeout=120)
 
 
-def test_cli_writes_robot_fields(tmp_path, small_video, hoe_model_tiny):
+def cli_inputs(tmp_path):
+    """The small video's boxes for 5 frames and a camera_info YAML (f 250, centre 160, 120)."""
     from conftest import small_video_box
 
     boxes = tmp_path / "b.jsonl"
     boxes.write_text("".join(json.dumps({"frame": i, "boxes": [list(small_video_box(i))]}) + "\n" for i in range(5)))
     cam = write_yaml(tmp_path / "cam.yaml", image_width=320, image_height=240,
                      camera_matrix={"data": [250, 0, 160, 0, 250, 120, 0, 0, 1]})
+    return boxes, cam
+
+
+def test_cli_writes_robot_fields(tmp_path, small_video, hoe_model_tiny):
+    from conftest import small_video_box
+
+    boxes, cam = cli_inputs(tmp_path)
     out = tmp_path / "o.jsonl"
     proc = run_cli("--video", small_video, "--model", hoe_model_tiny, "--boxes", boxes, "--output-json", out,
                    "--max-frames", 5, "--quiet", "--camera-info", cam, "--camera-height", 1.0, "--follow", "behind")
@@ -243,12 +251,7 @@ def test_cli_writes_robot_fields(tmp_path, small_video, hoe_model_tiny):
 
 
 def test_cli_walk_cue_runs_with_the_geometry_and_is_refused_without(tmp_path, small_video, hoe_model_tiny):
-    from conftest import small_video_box
-
-    boxes = tmp_path / "b.jsonl"
-    boxes.write_text("".join(json.dumps({"frame": i, "boxes": [list(small_video_box(i))]}) + "\n" for i in range(5)))
-    cam = write_yaml(tmp_path / "cam.yaml", image_width=320, image_height=240,
-                     camera_matrix={"data": [250, 0, 160, 0, 250, 120, 0, 0, 1]})
+    boxes, cam = cli_inputs(tmp_path)
     out = tmp_path / "o.jsonl"
     ok = run_cli("--video", small_video, "--model", hoe_model_tiny, "--boxes", boxes, "--output-json", out,
                  "--max-frames", 5, "--quiet", "--camera-info", cam, "--camera-height", 1.0, "--walk-cue")
