@@ -158,7 +158,13 @@ class AngleKalman:
 
 
 class TrackSmoother:
-    """Gate + Kalman for one track: ``update(deg, conf)`` -> (gated_deg | None, smoothed_deg | None)."""
+    """Gate + Kalman for one track: ``update(deg, conf)`` -> (gated_deg | None, smoothed_deg | None).
+
+    Each new pick of the gate is fed to the Kalman filter once: as if it were this frame's measurement (the
+    paper's rule, ``fuse_age`` False), or with its true age as a delayed measurement (``fuse_age`` True:
+    temporal_filters.DelayedSmoother)."""
+
+    fuse_age = False
 
     def __init__(self, window: int = 5, min_confidence: float = 0.0, dt: float = 0.1, **kalman_kw):
         self.gate = ConfidenceGate(window, min_confidence)
@@ -176,7 +182,7 @@ class TrackSmoother:
             return None, self.kalman.predict()
         if self.gate.pick_seq > self._fed_seq:
             self._fed_seq = self.gate.pick_seq
-            return pick[0], self.kalman.update(pick[0], pick[1])
+            return pick[0], self.kalman.update(pick[0], pick[1], age=self.gate.pick_age if self.fuse_age else 0)
         return pick[0], self.kalman.predict()
 
     def coast(self, walk=None) -> float | None:

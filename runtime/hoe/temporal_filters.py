@@ -59,35 +59,10 @@ def _usable(deg, conf, min_conf: float) -> bool:
             and conf >= min_conf)
 
 
-class DelayedSmoother:
-    """The gate's pick fused with its age (see the module docstring)."""
+class DelayedSmoother(TrackSmoother):
+    """The gate's pick fused with its age (see the module docstring): the paper's smoother with ``fuse_age``."""
 
-    def __init__(self, window: int = 5, min_confidence: float = 0.0, dt: float = 0.1, **kalman_kw):
-        self.gate = ConfidenceGate(window, min_confidence)
-        self.kalman = AngleKalman(dt=dt, **kalman_kw)
-        self._fed_seq = -1
-
-    @property
-    def std_deg(self) -> float | None:
-        return self.kalman.std_deg
-
-    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
-        pick = self.gate.update(deg, conf)
-        if pick is None:
-            return None, self.kalman.predict()
-        if self.gate.pick_seq > self._fed_seq:
-            self._fed_seq = self.gate.pick_seq
-            return pick[0], self.kalman.update(pick[0], pick[1], age=self.gate.pick_age)
-        return pick[0], self.kalman.predict()
-
-    def coast(self, walk=None) -> float | None:
-        self.gate.skip()
-        return self.kalman.predict()
-
-    def reset(self) -> None:
-        self.gate.reset()
-        self.kalman.reset()
-        self._fed_seq = -1
+    fuse_age = True
 
 
 class KalmanSmoother:
