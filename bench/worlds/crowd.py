@@ -46,9 +46,9 @@ from pathlib import Path
 import numpy as np
 
 from bench.worlds.blobs import Scene
+from bench.worlds.detector_noise import add_false_boxes, close_frame, person_like_box
 from runtime.errors import HoeError
 from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
-from runtime.types import Detections
 
 IMG_W, IMG_H = 960, 540
 CAMERA = CameraGeometry(CameraIntrinsics(IMG_W, IMG_H, 700.0, 700.0, IMG_W / 2, IMG_H / 2),
@@ -208,11 +208,6 @@ def _visible(now, heights, geometry: CameraGeometry):
     return out
 
 
-def _person_like(rng, cx, bottom, h):
-    w = h * rng.uniform(0.3, 0.5)
-    return [cx - w / 2, bottom - h, cx + w / 2, bottom]
-
-
 def crowd_scene(seed: int, fps: float = 10.0, walkers: list[np.ndarray] | None = None,
                 duration_s: float | None = None, geometry: CameraGeometry = CAMERA) -> Scene:
     """The seeded scene of the module docstring at ``fps`` (``walkers``: another trajectory source; the
@@ -223,7 +218,7 @@ def crowd_scene(seed: int, fps: float = 10.0, walkers: list[np.ndarray] | None =
     duration_s = duration_s or max(float(w[-1, 0]) for w in walkers)
     rng = np.random.default_rng((40_000 + seed, int(fps * 1000)))
     heights = rng.uniform(1.55, 1.95, len(walkers))
-    clutter = [_person_like(rng, rng.uniform(60, IMG_W - 60), rng.uniform(250, IMG_H - 10), rng.uniform(50, 160))
+    clutter = [person_like_box(rng, rng.uniform(60, IMG_W - 60), rng.uniform(250, IMG_H - 10), rng.uniform(50, 160))
                for _ in range(2)]
     frames, per_frame = _resample(walkers, fps, duration_s)
     transients: list[list] = []
@@ -242,27 +237,7 @@ def crowd_scene(seed: int, fps: float = 10.0, walkers: list[np.ndarray] | None =
             boxes.append(np.array(vbox) + rng.normal(0.0, 0.04 * h, 4))
             scores.append(float(np.clip(0.3 + 0.65 * frac + rng.normal(0.0, 0.08), 0.3, 0.95)))
             owners.append(k)
-        for cb in clutter:
-            if rng.random() < 0.3:
-                boxes.append(np.array(cb) + rng.normal(0.0, 0.03 * (cb[3] - cb[1]), 4))
-                scores.append(float(rng.uniform(0.3, 0.7)))
-                owners.append(None)
-        for _ in range(rng.poisson(0.3)):
-            life = 1 if rng.random() < 0.7 else int(rng.integers(2, 4))
-            transients.append([_person_like(rng, rng.uniform(0, IMG_W), rng.uniform(150, IMG_H),
-                                            rng.uniform(40, 200)), float(rng.uniform(0.3, 0.8)), life])
-        for t in transients:
-            boxes.append(np.array(t[0]) + rng.normal(0.0, 2.0, 4))
-            scores.append(t[1])
-            owners.append(None)
-            t[2] -= 1
-        transients = [t for t in transients if t[2] > 0]
-        arr = np.clip(np.asarray(boxes, np.float64).reshape(-1, 4), 0, [IMG_W - 1, IMG_H - 1] * 2)
-        ok = (arr[:, 2] - arr[:, 0] > 2) & (arr[:, 3] - arr[:, 1] > 2)
-        order = np.argsort(-np.asarray(scores, np.float64)[ok], kind="stable")
-        keep = np.flatnonzero(ok)[order]
-        scene.detections.append(Detections(arr[keep], np.asarray(scores, np.float32)[keep]))
-        scene.owners.append([owners[i] for i in keep])
-        scene.gt_ids.append(gt_ids)
-        scene.gt_boxes.append(np.array(gt_boxes, np.float64).reshape(-1, 4))
+        transients = add_false_boxes(rng, clutter, transients, boxes, scores, owners, clutter_p=0.3,
+                                     transient_rate=0.3, transient_score_max=0.8, img_w=IMG_W, img_h=IMG_H)
+        close_frame(scene, boxes, scores, owners, gt_ids, gt_boxes, IMG_W, IMG_H)
     return scene

@@ -42,7 +42,7 @@ import math
 import numpy as np
 
 from bench.worlds.blobs import Scene
-from runtime.types import Detections
+from bench.worlds.detector_noise import add_false_boxes, close_frame, person_like_box
 
 IMG_W, IMG_H, FOCAL = 960.0, 540.0, 700.0
 CAM_H, PITCH = 3.0, math.radians(10.0)
@@ -139,17 +139,12 @@ def _visible_boxes(people_now, occ):
     return out
 
 
-def _person_like_box(rng, cx, bottom, h):
-    w = h * rng.uniform(0.3, 0.5)
-    return [cx - w / 2, bottom - h, cx + w / 2, bottom]
-
-
 def ground_scene(seed: int, n: int = 14, frames: int = 200) -> Scene:
     """The seeded scene described in the module docstring."""
     rng = np.random.default_rng(10_000 + seed)  # apart from blobs.py's seeds
     walkers = [(*_walk(rng, frames), rng.uniform(1.55, 1.95)) for _ in range(n)]
     occ = _occluders(rng)
-    clutter = [_person_like_box(rng, rng.uniform(60, IMG_W - 60), rng.uniform(200, IMG_H - 10),
+    clutter = [person_like_box(rng, rng.uniform(60, IMG_W - 60), rng.uniform(200, IMG_H - 10),
                                 rng.uniform(50, 160)) for _ in range(3)]
     transients: list[list] = []  # [box, score, frames left]
     scene = Scene([], [], [], [])
@@ -176,28 +171,7 @@ def ground_scene(seed: int, n: int = 14, frames: int = 200) -> Scene:
                 boxes.append(np.array([b[0], b[1], b[2], b[1] + 0.5 * (b[3] - b[1])]))
                 scores.append(float(np.clip(scores[-1] - 0.2, 0.3, 0.95)))
                 owners.append(None)
-        for cb in clutter:
-            if rng.random() < 0.35:
-                h = cb[3] - cb[1]
-                boxes.append(np.array(cb) + rng.normal(0.0, 0.03 * h, 4))
-                scores.append(float(rng.uniform(0.3, 0.7)))
-                owners.append(None)
-        for _ in range(rng.poisson(0.4)):
-            life = 1 if rng.random() < 0.7 else int(rng.integers(2, 4))
-            transients.append([_person_like_box(rng, rng.uniform(0, IMG_W), rng.uniform(150, IMG_H),
-                                                rng.uniform(40, 200)), float(rng.uniform(0.3, 0.85)), life])
-        for t in transients:
-            boxes.append(np.array(t[0]) + rng.normal(0.0, 2.0, 4))
-            scores.append(t[1])
-            owners.append(None)
-            t[2] -= 1
-        transients = [t for t in transients if t[2] > 0]
-        arr = np.clip(np.asarray(boxes, np.float64).reshape(-1, 4), 0, [IMG_W - 1, IMG_H - 1] * 2)
-        ok = (arr[:, 2] - arr[:, 0] > 2) & (arr[:, 3] - arr[:, 1] > 2)
-        order = np.argsort(-np.asarray(scores, np.float64)[ok], kind="stable")  # highest score first
-        keep = np.flatnonzero(ok)[order]
-        scene.detections.append(Detections(arr[keep], np.asarray(scores, np.float32)[keep]))
-        scene.owners.append([owners[i] for i in keep])
-        scene.gt_ids.append(gt_ids)
-        scene.gt_boxes.append(np.array(gt_boxes, np.float64).reshape(-1, 4))
+        transients = add_false_boxes(rng, clutter, transients, boxes, scores, owners, clutter_p=0.35,
+                                     transient_rate=0.4, transient_score_max=0.85, img_w=IMG_W, img_h=IMG_H)
+        close_frame(scene, boxes, scores, owners, gt_ids, gt_boxes, IMG_W, IMG_H)
     return scene
