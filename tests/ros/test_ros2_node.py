@@ -413,23 +413,28 @@ def test_walk_cue_with_odometry_matches_images_to_poses_and_warns_when_it_stops(
     node = start_node(domain, {"model": hoe_model_tiny, "boxes_file": boxes, "walk_cue": True, "use_odom": True,
                                "camera_height": 1.2, "camera_info_file": cam, "fps": 10.0})
 
-    def odometry(stamp):
-        for dt in (-20_000_000, 0, 20_000_000):
-            m = Odometry()
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp + dt, 1_000_000_000)
-            m.pose.pose.orientation.w = 1.0
-            odom_pub.publish(m)
-        time.sleep(0.05)
+    def odometry(stamps):  # the odometry around these images' stamps, stored by the node before the images come
+        for stamp in stamps:
+            for dt in (-20_000_000, 0, 20_000_000):
+                m = Odometry()
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp + dt, 1_000_000_000)
+                m.pose.pose.orientation.w = 1.0
+                odom_pub.publish(m)
+        time.sleep(0.5)
 
     try:
         assert c.wait_connected(60), log_text(node)
+        # odometry is reliable, but what is sent before the node's subscription has matched is lost
+        assert wait_until(lambda: odom_pub.get_subscription_count() > 0, 30)
         stamps = [T0 + k * PERIOD for k in range(12)]
         frames = [small_video_frame(k) for k in range(12)]
-        publish_lockstep(c, frames[:6], stamps[:6], before=lambda image, stamp: odometry(stamp))
+        odometry(stamps[:6])
+        publish_lockstep(c, frames[:6], stamps[:6])
         assert "no odometry" not in log_text(node)
-        publish_lockstep(c, frames[6:9], stamps[6:9])  # the odometry stopped at frame 5's stamp
+        publish_lockstep(c, frames[6:9], stamps[6:9])  # the odometry stopped 20 ms after frame 5's stamp
         assert wait_until(lambda: log_text(node).count("no odometry on /odom near this image's stamp") == 1, 5)
-        publish_lockstep(c, frames[9:], stamps[9:], before=lambda image, stamp: odometry(stamp))
+        odometry(stamps[9:])
+        publish_lockstep(c, frames[9:], stamps[9:])
         assert wait_until(lambda: "odometry on /odom again" in log_text(node), 5)
         assert c.count("results") == 12
     finally:
