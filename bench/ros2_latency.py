@@ -199,8 +199,7 @@ def main(argv=None) -> int:
     except ImportError:
         print("error: bench.ros2_latency needs rclpy: pip install 'parthoe-edge[ros2]'", file=sys.stderr)
         return 1
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "ros"))
-    from ros2_helpers import ROS_ENV, Client, log_text, new_domain, start_node, stop_node
+    from bench.ros2.harness import ROS_ENV, Client, log_text, new_domain, start_node, stop_node
 
     os.environ.update(ROS_ENV)  # this process's participant on the node's transport (shared memory, localhost)
 

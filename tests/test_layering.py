@@ -216,16 +216,17 @@ MAIN_GUARD = 'if __name__ == "__main__"'
 
 
 def test_bench_top_level_holds_the_commands_and_its_packages_the_rest():
-    """bench/'s layout (bench/__init__.py): a module directly in bench/ is a command; bench.worlds and bench.tracking
-    hold what the commands share and no command (boxmot's worker runs in another environment, by path)."""
+    """bench/'s layout (bench/__init__.py): a module directly in bench/ is a command; bench.worlds, bench.tracking
+    and bench.ros2 hold what the commands share and no command (boxmot's worker runs in another environment, by
+    path)."""
     bench = REPO / "bench"
     top = [p for p in bench.glob("*.py") if p.name != "__init__.py"]
     assert top and all(MAIN_GUARD in p.read_text(encoding="utf-8") for p in top), [
         p.name for p in top if MAIN_GUARD not in p.read_text(encoding="utf-8")]
-    for pkg in ("worlds", "tracking"):
+    for pkg in ("worlds", "tracking", "ros2"):
         libs = [p for p in (bench / pkg).glob("*.py") if p.name != "__init__.py"]
         assert libs
         commands = [p.name for p in libs
                     if MAIN_GUARD in p.read_text(encoding="utf-8") and not p.stem.endswith("_worker")]
         assert commands == [], f"bench.{pkg} holds a command: {commands}"
-    assert {p.parent.name for p in bench.glob("*/__init__.py")} == {"latency", "worlds", "tracking"}
+    assert {p.parent.name for p in bench.glob("*/__init__.py")} == {"latency", "worlds", "tracking", "ros2"}

@@ -1,10 +1,10 @@
-"""Helpers of the live-node tests (tests/ros/test_ros2_*.py): the node in its own process, a client node in the
-test process that publishes a clip's images and camera_info and records what the node publishes.
+"""The live node in its own process and a client node that publishes a clip's images and camera_info and records
+what the node publishes: what the live-node tests (tests/ros/test_ros2_*.py, through tests/ros/ros2_helpers.py)
+and bench.ros2_latency drive the node with.
 
-Every test gets its own ROS_DOMAIN_ID (from the pytest process id and a counter) with Fast DDS's shared-memory
+Every run gets its own ROS_DOMAIN_ID (from the pytest process id and a counter) with Fast DDS's shared-memory
 transport only and discovery on this host only, so parallel runs and other engineers' nodes never meet.
-``rclpy`` comes from the optional ``[ros2]`` extra: ``ros2_or_skip()`` skips a module with the reason when it
-is not importable (another Python than 3.11, or the extra not installed).
+``rclpy`` comes from the optional ``[ros2]`` extra; it is imported only where a client is made.
 """
 from __future__ import annotations
 
@@ -18,38 +18,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 ROS_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "SHM", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
            "RCUTILS_COLORIZED_OUTPUT": "0", "RCUTILS_CONSOLE_OUTPUT_FORMAT": "[{severity}] {message}"}
 _domains = itertools.count()
-
-
-def ros2_or_skip():
-    """The rclpy module, or skip the calling test module with the reason."""
-    if sys.version_info[:2] != (3, 11):
-        pytest.skip(f"the ROS 2 Jazzy wheels (extra [ros2]) are CPython 3.11 only; this is {sys.version.split()[0]}",
-                    allow_module_level=True)
-    try:
-        import rclpy
-    except ImportError as e:
-        pytest.skip(f"rclpy is not importable ({e}): pip install '.[ros2]' (scripts/setup.sh does)",
-                    allow_module_level=True)
-    os.environ.update(ROS_ENV)
-    return rclpy
-
-
-def interfaces_or_skip():
-    """Skip unless vision_msgs and foxglove_msgs import (hoe-ros2 --build-interfaces); in CI, fail instead:
-    scripts/setup.sh builds them there, so their absence is a broken set-up, not a reason to skip."""
-    from runtime.ros.interfaces import missing_topics
-
-    missing = missing_topics()
-    if missing:
-        if os.environ.get("CI"):
-            pytest.fail(f"CI must have the interfaces built by scripts/setup.sh: {missing}")
-        pytest.skip(f"the interfaces are not built (hoe-ros2 --build-interfaces): {missing}")
 
 
 def new_domain() -> int:
