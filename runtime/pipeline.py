@@ -304,6 +304,8 @@ class Pipeline:
         ground[[t.misses > 0 for t in tracks]] = np.nan
         frame_yaw = 0.0
         if odom is not None:  # into the odometry frame, which does not move with the robot (walking.py docstring)
+            if not self._odom_seen:  # the histories so far are in the robot frame: not comparable
+                self.walking.clear()
             self._odom_seen = True
             c, s = math.cos(odom.yaw), math.sin(odom.yaw)
             ground = ground @ np.array([[c, s], [-s, c]]) + np.array([odom.x, odom.y])

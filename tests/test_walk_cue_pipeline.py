@@ -172,3 +172,27 @@ def test_odometry_gives_a_walkers_true_heading_from_a_turning_robot(hoe_model_ti
     want = (90.0 - math.degrees(r) - math.degrees(b)) % 360.0
     assert seen[k] is not None and abs((seen[k].heading_deg - want + 180.0) % 360.0 - 180.0) < 1.0
     assert seen[k].speed_mps == pytest.approx(SPEED, abs=0.05)
+
+
+def test_odometry_that_starts_mid_stream_does_not_mix_frames(hoe_model_tiny):
+    # a walker at 1.2 m/s; frames 0-9 without odometry (robot-frame positions), from frame 10 the robot's pose
+    # in its odometry frame is 100 m away: the histories start again there instead of seeing a 100 m jump
+    from runtime.types import PlanarPose
+
+    pipe = Pipeline(hoe_model_tiny, Walker(), robot=robot(), warn_untrained=False,
+                    config=PipelineConfig(fps=FPS, walk_cue=True, shared_pool=False))
+    seen, observe = [], pipe.walking.observe
+
+    def spy(*a, **kw):
+        out = observe(*a, **kw)
+        seen.append(out.get(1))
+        return out
+
+    pipe.walking.observe = spy
+    img = np.full((H, W, 3), 90, np.uint8)
+    for k in range(20):
+        odom = PlanarPose(100.0, 0.0, 0.0) if k >= 10 else None
+        pipe.process(Frame(image=img, index=k, time_s=k / FPS, odom=odom))
+    assert seen[9] is not None and seen[9].speed_mps == pytest.approx(SPEED, abs=0.05)
+    assert seen[10] is None and seen[11] is None  # fewer than 3 positions in the new frame yet
+    assert all(c is not None and c.speed_mps == pytest.approx(SPEED, abs=0.05) for c in seen[12:])

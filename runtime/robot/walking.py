@@ -82,6 +82,10 @@ class WalkingDirections:
         """Tracks with a position history (bounded by the tracker's alive tracks when ``drop`` is called)."""
         return len(self._hist)
 
+    def clear(self) -> None:
+        """Forget every history (the positions' frame changed)."""
+        self._hist.clear()
+
     def drop(self, ids) -> None:
         for tid in ids:
             self._hist.pop(int(tid), None)

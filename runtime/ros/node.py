@@ -125,7 +125,9 @@ class HoeNode:
                 odom_cls = _class("nav_msgs.msg", "Odometry")
             except ImportError:
                 raise HoeError(f"parameter use_odom needs nav_msgs: {INSTALL}") from None
-            self.subs.append(self.node.create_subscription(odom_cls, "odom", self._on_odom, ODOM_QOS_DEPTH))
+            odom_qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                                  depth=ODOM_QOS_DEPTH)  # best effort matches a reliable odometry publisher too
+            self.subs.append(self.node.create_subscription(odom_cls, "odom", self._on_odom, odom_qos))
             self.odom_topic = self.subs[-1].topic_name
         offered = ", ".join(self.publishers[t][0].topic_name for t in self.publishers)
         self.log.info(f"model {s.model} on {s.device}; reading {self.image_topic}; publishing {offered}, /diagnostics")

@@ -413,18 +413,19 @@ def test_walk_cue_with_odometry_matches_images_to_poses_and_warns_when_it_stops(
     node = start_node(domain, {"model": hoe_model_tiny, "boxes_file": boxes, "walk_cue": True, "use_odom": True,
                                "camera_height": 1.2, "camera_info_file": cam, "fps": 10.0})
 
-    def odometry(stamps):  # the odometry around these images' stamps, stored by the node before the images come
-        for stamp in stamps:
-            for dt in (-20_000_000, 0, 20_000_000):
-                m = Odometry()
-                m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp + dt, 1_000_000_000)
-                m.pose.pose.orientation.w = 1.0
-                odom_pub.publish(m)
-        time.sleep(0.5)
+    def odometry(stamps):  # the odometry around these images' stamps, stored by the node before the images come;
+        for _ in range(3):  # sent three times: the node subscribes best effort (a repeated pose is harmless)
+            for stamp in stamps:
+                for dt in (-20_000_000, 0, 20_000_000):
+                    m = Odometry()
+                    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp + dt, 1_000_000_000)
+                    m.pose.pose.orientation.w = 1.0
+                    odom_pub.publish(m)
+            time.sleep(0.3)
 
     try:
         assert c.wait_connected(60), log_text(node)
-        # odometry is reliable, but what is sent before the node's subscription has matched is lost
+        # what is sent before the node's subscription has matched is lost
         assert wait_until(lambda: odom_pub.get_subscription_count() > 0, 30)
         stamps = [T0 + k * PERIOD for k in range(12)]
         frames = [small_video_frame(k) for k in range(12)]
