@@ -3,7 +3,7 @@
 
 People walking at a normal pace face the way they go; the model's typical failure, a front/back flip that
 lasts a second or two, is then the one error the walk direction rules out. This module measures that
-direction; the grid filter (runtime/hoe/grid_filter.py, ``GridHeadingFilter.walking``) multiplies it in.
+direction; the grid filter (runtime/hoe/grid_filter.py, its walking cue) multiplies it in.
 
 Per track, the ground positions p_i = (x_i, y_i) of its observed boxes (the robot frame of
 runtime/robot/camera.py; a box the tracker only predicted, a box whose bottom is the image's edge or whose
@@ -13,10 +13,10 @@ feet are at or above the horizon gives none), at frame times t_i = ordinal_i * d
 1. velocity: the least-squares slope v = sum (t_i - t_m) p_i / sum (t_i - t_m)^2 (t_m the mean time), per
    axis, and its standard error se^2 = (sum |p_i - p_fit(t_i)|^2 / (2 (n - 2))) * 2 / sum (t_i - t_m)^2
    (the residual variance per axis, both axes pooled, times the slope's variance factor);
-2. the cue exists when the window holds at least half its frames (and at least 3), |v| >= ``min_speed_mps``,
-   |v| >= ``min_z`` * se (a velocity the box jitter cannot explain), and the slope over the last ``short_s``
-   seconds (at least 2 positions) is also >= ``min_speed_mps``: a person who stops loses the cue within
-   ``short_s`` instead of half the window;
+2. the cue exists when this frame gave a position, the window holds at least half its frames (and at
+   least 3), |v| >= ``min_speed_mps``, |v| >= ``min_z`` * se (a velocity the box jitter cannot explain), and
+   the slope over the last ``short_s`` seconds (at least 2 positions) is also >= ``min_speed_mps``: a person
+   who stops loses the cue within ``short_s`` instead of half the window;
 3. direction psi = atan2(v_y, v_x) in the robot frame; as a MEBOW angle (the model's, measured from the
    viewing ray through the box centre, docs/robot_frame.md), heading = degrees(psi - ray_yaw) mod 360, the
    inverse of the robot-frame stage's yaw = ray_yaw + radians(heading).
