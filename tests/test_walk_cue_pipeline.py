@@ -133,11 +133,8 @@ class SeenFromTurningRobot:
         pass
 
 
-def cues_seen(model, world_at, with_odom):
-    from runtime.types import PlanarPose
-
-    pipe = Pipeline(model, SeenFromTurningRobot(world_at), robot=robot(), warn_untrained=False,
-                    config=PipelineConfig(fps=FPS, walk_cue=True, shared_pool=False))
+def record_cues(pipe) -> list:
+    """The list that receives track 1's walking cue (or None) on every frame the pipeline processes."""
     seen, observe = [], pipe.walking.observe
 
     def spy(*a, **kw):
@@ -146,6 +143,15 @@ def cues_seen(model, world_at, with_odom):
         return out
 
     pipe.walking.observe = spy
+    return seen
+
+
+def cues_seen(model, world_at, with_odom):
+    from runtime.types import PlanarPose
+
+    pipe = Pipeline(model, SeenFromTurningRobot(world_at), robot=robot(), warn_untrained=False,
+                    config=PipelineConfig(fps=FPS, walk_cue=True, shared_pool=False))
+    seen = record_cues(pipe)
     img = np.full((H, W, 3), 90, np.uint8)
     for k in range(20):
         odom = PlanarPose(0.0, 0.0, OMEGA * k / FPS) if with_odom else None
@@ -181,14 +187,7 @@ def test_odometry_that_starts_mid_stream_does_not_mix_frames(hoe_model_tiny):
 
     pipe = Pipeline(hoe_model_tiny, Walker(), robot=robot(), warn_untrained=False,
                     config=PipelineConfig(fps=FPS, walk_cue=True, shared_pool=False))
-    seen, observe = [], pipe.walking.observe
-
-    def spy(*a, **kw):
-        out = observe(*a, **kw)
-        seen.append(out.get(1))
-        return out
-
-    pipe.walking.observe = spy
+    seen = record_cues(pipe)
     img = np.full((H, W, 3), 90, np.uint8)
     for k in range(20):
         odom = PlanarPose(100.0, 0.0, 0.0) if k >= 10 else None
