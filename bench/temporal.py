@@ -152,7 +152,7 @@ def replay(rec: dict, kind: str, use=None, **filter_kw) -> list[dict[int, tuple]
         if walking is not None:
             walking.drop(fr["removed"])
             if fr["persons"]:
-                ground, ray_yaw = robot.feet_on_ground([q["box"] for q in fr["persons"]], rec["frame_hw"])
+                ground, ray_yaw = robot.walk_positions([q["box"] for q in fr["persons"]], rec["frame_hw"])
                 ground[[q["predicted"] for q in fr["persons"]]] = np.nan
                 walks = walking.observe(k, [q["id"] for q in fr["persons"]], ground, ray_yaw)
         row = {}

@@ -266,7 +266,7 @@ class Pipeline:
         with timer.measure("smooth"):
             cut = cut_by_edge_mask(np.array([t.box for t in tracks], np.float64).reshape(-1, 4),
                                    frame.image.shape[:2])
-            walks = (self._walks(tracks, frame.image.shape[:2], frame.odom)
+            walks = (self._walks(tracks, frame.image.shape[:2], frame.odom, frame.depth)
                      if self.walking is not None and self.robot is not None else {})
             persons = [self._person(t, estimates.get(t.id), bool(k), t.id in estimates, walks.get(t.id))
                        for t, k in zip(tracks, cut)]
@@ -296,11 +296,12 @@ class Pipeline:
             self._process_end = time.perf_counter()
         return result
 
-    def _walks(self, tracks: list[Track], frame_hw: tuple[int, int], odom) -> dict:
-        """This frame's walking cues (runtime/robot/walking.py) from the feet of the boxes the detector saw (a
-        predicted box gives none: its motion is the tracker's own), in the odometry frame when the frame has the
-        robot's pose (once a frame has had one, a frame without gives no positions)."""
-        ground, ray_yaw = self.robot.feet_on_ground([t.box for t in tracks], frame_hw)
+    def _walks(self, tracks: list[Track], frame_hw: tuple[int, int], odom, depth) -> dict:
+        """This frame's walking cues (runtime/robot/walking.py) from the positions of the boxes the detector saw
+        (from depth where the robot stage reads it, else the feet; a predicted box gives none: its motion is the
+        tracker's own), in the odometry frame when the frame has the robot's pose (once a frame has had one, a
+        frame without gives no positions)."""
+        ground, ray_yaw = self.robot.walk_positions([t.box for t in tracks], frame_hw, depth)
         ground[[t.misses > 0 for t in tracks]] = np.nan
         frame_yaw = 0.0
         if odom is not None:  # into the odometry frame, which does not move with the robot (walking.py docstring)

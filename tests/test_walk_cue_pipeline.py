@@ -195,3 +195,53 @@ def test_odometry_that_starts_mid_stream_does_not_mix_frames(hoe_model_tiny):
     assert seen[9] is not None and seen[9].speed_mps == pytest.approx(SPEED, abs=0.05)
     assert seen[10] is None and seen[11] is None  # fewer than 3 positions in the new frame yet
     assert all(c is not None and c.speed_mps == pytest.approx(SPEED, abs=0.05) for c in seen[12:])
+
+
+# ------------------------------------------------------------------ depth: the paper's camera never sees the feet
+
+def test_walk_cue_from_depth_where_the_feet_are_never_seen(hoe_model_tiny):
+    # the paper's mounting (0.17 m up, tilted 30 deg up: no ground in view); a person 3 m ahead walking to the
+    # robot's left at 1.2 m/s, seen by a ray-cast depth camera with noise and holes (tests/depth_scene.py).
+    # Facing +y: the MEBOW heading is 90 deg minus the bearing (walking.py, step 3)
+    from depth_scene import CX, CY, FX, FY, Person, damage, person_box, render
+    from depth_scene import H as DH
+    from depth_scene import W as DW
+
+    from runtime.robot.depth import DepthConfig, DepthImage
+
+    cam, pitch = (0.0, 0.0, 0.17), -30.0
+    rng = np.random.default_rng(1)
+    frames, boxes = [], []
+    for k in range(12):
+        y = -0.7 + SPEED * k / FPS
+        depth, label = render([Person(3.0, y)], cam, pitch)
+        d = damage(depth, rng)
+        frames.append(DepthImage(np.where(d > 0, d, np.nan).astype(np.float32)))
+        boxes.append(person_box(label, 0))
+
+    class Boxes:
+        def __call__(self, frame):
+            return Detections(np.array([boxes[frame.index]], np.float32), np.array([0.9], np.float32))
+
+        def warmup(self, frame_hw, runs=2):
+            pass
+
+    geo = CameraGeometry(CameraIntrinsics(DW, DH, FX, FY, CX, CY), CameraMount(cam, 0.0, math.radians(pitch), 0.0))
+    got = {}
+    for use_depth in (False, True):
+        pipe = Pipeline(hoe_model_tiny, Boxes(), warn_untrained=False,
+                        robot=RobotFrame(geo, depth=DepthConfig() if use_depth else None),
+                        config=PipelineConfig(fps=FPS, walk_cue=True, shared_pool=False))
+        seen = record_cues(pipe)
+        img = np.zeros((DH, DW, 3), np.uint8)
+        for k in range(12):
+            r = pipe.process(Frame(image=img, index=k, time_s=k / FPS, depth=frames[k]))
+        got[use_depth] = (seen, r)
+    assert all(c is None for c in got[False][0])  # no feet in view: no cue from the ground
+    seen, last = got[True]
+    assert last.persons[0].robot.position_source == "depth"
+    assert all(c is not None for c in seen[4:])  # from the track's 3rd reported frame on
+    for k in range(4, 12):  # the depth noise (1-sigma 9 cm at 3 m) and the holes leave a few per cent and degrees
+        b = math.atan2(-0.7 + SPEED * k / FPS, 3.0)
+        assert seen[k].speed_mps == pytest.approx(SPEED, rel=0.1)
+        assert abs((seen[k].heading_deg - (90.0 - math.degrees(b)) + 180.0) % 360.0 - 180.0) < 3.0

@@ -77,6 +77,7 @@ class RobotFrame:
         self.depth = depth  # positions from aligned depth when the frames carry it (None: feet only)
         self._target: int | None = None
         self._sized: dict[tuple[int, int], CameraGeometry] = {}
+        self._depth_memo: tuple = (None, {})  # (the depth image, {box: its person_depth}) of the current frame
 
     @property
     def following(self) -> bool:
@@ -129,13 +130,33 @@ class RobotFrame:
         result.target_id = self._choose_target(result, set(alive_ids))
         return result
 
-    def feet_on_ground(self, boxes, frame_hw: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """Boxes (N, 4) -> the feet's ground points (N, 2; NaN where step 1 of the module docstring gives none
-        from the feet: bottom at the image edge, at or above the horizon) and the yaw of the ray through each box
-        centre (N,), radians: what the walking cue (runtime/robot/walking.py) is measured from."""
-        ground, centre_yaw, bottom_cut = self._feet(self._geometry_for(frame_hw), boxes, frame_hw)
+    def walk_positions(self, boxes, frame_hw: tuple[int, int], depth: DepthImage | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes (N, 4) -> each person's ground position as step 1 of the module docstring finds it (depth first,
+        with a ``DepthConfig`` and this frame's depth image; else the feet), NaN rows where there is none, and
+        the yaw of the ray through each box centre (N,), radians: what the walking cue (runtime/robot/walking.py)
+        is measured from. The depth estimates are kept for this frame's ``apply``, which then does not repeat
+        them."""
+        geo = self._geometry_for(frame_hw)
+        ground, centre_yaw, bottom_cut = self._feet(geo, boxes, frame_hw)
         ground[bottom_cut] = np.nan
+        if self.depth is not None and depth is not None:
+            intr = depth_intrinsics(geo.intrinsics, depth)
+            for i, box in enumerate(np.array(boxes, np.float64).reshape(-1, 4)):
+                est = self._depth_estimate(depth, geo, box, frame_hw, intr)
+                if est is not None:
+                    ground[i] = est.position_m
         return ground, centre_yaw
+
+    def _depth_estimate(self, depth: DepthImage, geo: CameraGeometry, box, frame_hw, depth_intr):
+        """person_depth for one box, computed once per depth image and box (walk_positions, then apply)."""
+        if self._depth_memo[0] is not depth:
+            self._depth_memo = (depth, {})
+        key = tuple(float(v) for v in box)
+        memo = self._depth_memo[1]
+        if key not in memo:
+            memo[key] = person_depth(depth, geo, key, frame_hw, self.depth, depth_intr)
+        return memo[key]
 
     @staticmethod
     def _feet(geo: CameraGeometry, boxes, frame_hw: tuple[int, int]):
@@ -147,7 +168,7 @@ class RobotFrame:
 
     def _from_depth(self, p: PersonResult, r: PersonInRobot, depth: DepthImage | None, geo: CameraGeometry,
                     frame_hw: tuple[int, int], depth_intr) -> None:
-        est = None if depth is None else person_depth(depth, geo, p.box, frame_hw, self.depth, depth_intr)
+        est = None if depth is None else self._depth_estimate(depth, geo, p.box, frame_hw, depth_intr)
         if est is None:
             p.flags.append("no_depth")
             return

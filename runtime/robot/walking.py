@@ -6,9 +6,9 @@ lasts a second or two, is then the one error the walk direction rules out. This 
 direction; the grid filter (runtime/hoe/grid_filter.py, its walking cue) multiplies it in.
 
 Per track, the ground positions p_i = (x_i, y_i) of its observed boxes (the robot frame of
-runtime/robot/camera.py; a box the tracker only predicted, a box whose bottom is the image's edge or whose
-feet are at or above the horizon gives none), at frame times t_i = ordinal_i * dt, over the last
-``window_s`` seconds:
+runtime/robot/camera.py, ``RobotFrame.walk_positions``: from aligned depth where the robot stage reads it,
+else the feet; a box the tracker only predicted gives none, nor do feet cut by the image's bottom edge or at
+or above the horizon), at frame times t_i = ordinal_i * dt, over the last ``window_s`` seconds:
 
 1. velocity: the least-squares slope v = sum (t_i - t_m) p_i / sum (t_i - t_m)^2 (t_m the mean time), per
    axis, and its standard error se^2 = (sum |p_i - p_fit(t_i)|^2 / (2 (n - 2))) * 2 / sum (t_i - t_m)^2
