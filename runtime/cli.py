@@ -151,7 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "pitch positive looks down); the general form of --camera-height/pitch/yaw")
     robot.add_argument("--walk-cue", action="store_true",
                        help="use each person's walking direction on the ground as a heading cue (the grid filter; "
-                            "needs the geometry flags and a camera that does not move: docs/robot_frame.md)")
+                            "needs the geometry flags, and a camera that does not move or --odom-topic: "
+                            "docs/robot_frame.md)")
     robot.add_argument("--follow", choices=("behind", "front"),
                        help="compute the paper's target pose: behind (eq. 7) or in front of (eq. 8) the person")
     robot.add_argument("--follow-distance", type=float, default=1.0, metavar="M",

@@ -25,8 +25,8 @@ Per frame:
    reported and dropped when the tracker removes the track, so an ID never inherits another person's history.
    A track without an estimate this frame (round-robin skip, invalid box, or lost by the tracker for a
    while) coasts its filter, which keeps every filter stepping once per frame (dt = 1 / fps).
-   With ``walk_cue`` (and the robot stage's geometry), the feet of the boxes seen this frame also give each
-   track's walking direction (runtime/robot/walking.py), which the grid filter multiplies in.
+   With ``walk_cue`` (and the robot stage's geometry), the positions of the boxes seen this frame (depth or
+   feet) also give each track's walking direction (runtime/robot/walking.py), which the grid filter multiplies in.
 
 6. robot (optional, ``robot=RobotFrame(CameraGeometry(...), FollowConfig(...))``): each person's position,
    bearing, heading and follow pose in the robot's frame, and the followed person (runtime/robot/frame.py).
@@ -93,8 +93,8 @@ class PipelineConfig:
     # (every frame's angle), "delayed" (the gate's pick with its age), "paper" (the pick as if current)
     temporal: str = DEFAULT_TEMPORAL
     # the walking direction as a heading cue in the grid filter (runtime/robot/walking.py): needs the robot stage
-    # (camera geometry) and a camera that does not move, since the runtime does not read odometry (off by default;
-    # docs/robot_frame.md, section "The walking cue")
+    # (camera geometry) and a camera that does not move or frames that carry the robot's odometry (Frame.odom);
+    # off by default (docs/robot_frame.md, section "The walking cue")
     walk_cue: bool = False
     gate_window: int = 5  # the confidence gate keeps the best of the last N estimates
     min_confidence: float = 0.0  # estimates below this are never used by the gate

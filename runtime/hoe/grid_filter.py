@@ -147,11 +147,9 @@ class GridHeadingFilter:
     def walking(self, heading_deg: float, speed_mps: float) -> float | None:
         """Multiply the current table by the walking cue W alone (what ``update``/``predict`` do with ``walk``);
         returns the new read-out. No effect before the first measurement or on a bad cue."""
-        w = self.walk_weight(heading_deg, speed_mps)
-        if self.g is None or w is None:
+        if self.g is None:
             return self.deg
-        self.g = self.g * w[None, :]
-        self.g /= self.g.sum()  # W >= walk_floor > 0: the sum stays positive
+        self._walk((heading_deg, speed_mps))
         return self._read()
 
     def predict(self, walk=None) -> float | None:
@@ -160,11 +158,15 @@ class GridHeadingFilter:
         if self.g is None:
             return None
         self._predict()
-        w = self.walk_weight(*walk) if walk is not None else None
+        self._walk(walk)
+        return self._read()
+
+    def _walk(self, walk) -> None:
+        """g <- g W, normalised, for a usable cue (heading deg, speed m/s); nothing otherwise."""
+        w = None if walk is None else self.walk_weight(*walk)
         if w is not None:
             self.g = self.g * w[None, :]
-            self.g /= self.g.sum()
-        return self._read()
+            self.g /= self.g.sum()  # W >= walk_floor > 0: the sum stays positive
 
     def reset(self) -> None:
         self.g = None
