@@ -95,6 +95,16 @@ def complete(det, hyp: int, full_wh) -> np.ndarray:
     return np.array([x1, y1, x2, y2])
 
 
+def keep_height(det, pred, hyp: int, part_max: float) -> int:
+    """The hypothesis to complete ``det`` by when a young track matched it: a box under ``part_max`` of the
+    prediction's height that matched as FULL (its part test failed, e.g. on width noise) is taken as the upper
+    part when its top edge is nearer the prediction's top than its bottom edge to the prediction's bottom, else
+    as the lower part; any other case keeps ``hyp``."""
+    if hyp != FULL or det[3] - det[1] > part_max * (pred[3] - pred[1]):
+        return hyp
+    return TOP if abs(det[1] - pred[1]) <= abs(det[3] - pred[3]) else BOTTOM
+
+
 def _segment_distance(px, py, ax, ay, bx, by) -> tuple[np.ndarray, np.ndarray]:
     """(distance of points (px, py) to the segments a-b, whether the point lies behind a: its projection on
     the line a-b falls before a) (all broadcast together)."""
