@@ -21,7 +21,9 @@
 4. score: on frames where the figure is visible and reported (the demo's rule: the first person), MAE per
    phase and overall of raw (deg_continuous), gated (the paper's pick) and each filter's smoothed heading
    (``runtime.metrics.phase_mae_table``), and the calibration of each filter's 1-sigma: the share of frames
-   whose error is within 1 and within 2 sigma (a Gaussian would give 68 % and 95 %).
+   whose error is within 1 and within 2 sigma (a Gaussian would give 68 % and 95 %). ``--oracle S`` adds a
+   column that is not a filter: the raw errors averaged over the last S seconds with the true motion known
+   (``oracle_headings``), a yardstick for how much of the raw error any causal filter could average away.
 
 The HOE-rate experiment (which person gets HOE on which frame) is bench/temporal_rate.py.
 """
@@ -203,13 +205,36 @@ def scored_frames(clip: Path, rec: dict, rows: list[dict]):
     return out
 
 
-def evaluate(clips: list[tuple[str, Path, dict]], filters=REPORTED, filter_kw=None) -> dict:
+def oracle_headings(gt_deg, raw_deg, fps: float, seconds: float) -> list:
+    """The ``oracle`` column (not a filter: it reads the truth): at each scored frame of one clip, the true
+    heading plus the circular mean of the raw estimate's errors over the last ``seconds`` of scored frames
+    (round(seconds * fps) of them, this one included; frames without an estimate are skipped; None when none
+    is left). It is what a causal filter that knew every turn exactly could reach by averaging the model's
+    errors over that window: the part of the raw error that lasts longer than the window stays."""
+    gt = np.asarray(gt_deg, np.float64)
+    err = np.array([np.nan if r is None else (float(r) - g + 180.0) % 360.0 - 180.0 for r, g in zip(raw_deg, gt)])
+    n = max(1, int(round(seconds * fps)))
+    out = []
+    for i in range(len(gt)):
+        seg = np.deg2rad(err[max(0, i - n + 1): i + 1])
+        seg = seg[np.isfinite(seg)]
+        if not len(seg):
+            out.append(None)
+            continue
+        h = float(gt[i] + np.rad2deg(np.arctan2(np.sin(seg).mean(), np.cos(seg).mean()))) % 360.0
+        out.append(0.0 if h >= 360.0 else h)  # -1e-15 % 360 is 360.0 in floats
+    return out
+
+
+def evaluate(clips: list[tuple[str, Path, dict]], filters=REPORTED, filter_kw=None,
+             oracle_s: float | None = None) -> dict:
     """Per-phase tables and calibration for a set of recorded clips (all clips pooled). ``WALK`` is left out
-    when a record has no boxes."""
+    when a record has no boxes. With ``oracle_s`` the table gains the ``oracle`` column (``oracle_headings``)."""
     filter_kw = filter_kw or {}
     if not all(has_boxes(rec) for _n, _c, rec in clips):
         filters = [f for f in filters if f != WALK]
     cols: dict[str, list] = {"raw": [], "gated": []}
+    oracle: list = []
     phases, gts, calib = [], [], {}
     for i, kind in enumerate(filters):
         cols[kind] = []
@@ -221,6 +246,8 @@ def evaluate(clips: list[tuple[str, Path, dict]], filters=REPORTED, filter_kw=No
                 gts += [f[1] for f in frames]
                 cols["raw"] += [f[2] for f in frames]
                 cols["gated"] += [f[3] for f in frames]
+                if oracle_s is not None:
+                    oracle += oracle_headings([f[1] for f in frames], [f[2] for f in frames], rec["fps"], oracle_s)
             cols[kind] += [f[4] for f in frames]
             for f in frames:
                 if f[4] is not None and f[5] is not None:
@@ -230,6 +257,8 @@ def evaluate(clips: list[tuple[str, Path, dict]], filters=REPORTED, filter_kw=No
         calib[kind] = {"within_1sigma": float(np.mean(e <= s)) if len(e) else None,
                        "within_2sigma": float(np.mean(e <= 2 * s)) if len(e) else None,
                        "median_std_deg": float(np.median(s)) if len(s) else None}
+    if oracle_s is not None:
+        cols["oracle"] = oracle
     return {"table": phase_mae_table(phases, gts, cols), "calibration": calib}
 
 
@@ -259,7 +288,13 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="write every table as JSON here")
     ap.add_argument("--set", action="append", default=[], metavar="KIND.KEY=VALUE",
                     help="a filter setting for the replay, e.g. grid.floor=0.1 or kalman.gate_chi2=3.84 (repeatable)")
+    ap.add_argument("--oracle", type=float, metavar="SECONDS",
+                    help="add the oracle column: the raw errors averaged over the last SECONDS with the true "
+                         "motion known (what filtering could reach at best over that window; not a filter)")
     args = ap.parse_args(argv)
+    if args.oracle is not None and not args.oracle > 0:
+        print(f"error: --oracle needs a positive number of seconds, got {args.oracle}", file=sys.stderr)
+        return 2
     filter_kw: dict = {}
     for item in args.set:
         try:
@@ -291,7 +326,7 @@ def main(argv=None) -> int:
     results = {}
     for title, clips in groups.items():
         if clips:
-            results[title] = evaluate(clips, filter_kw=filter_kw)
+            results[title] = evaluate(clips, filter_kw=filter_kw, oracle_s=args.oracle)
             print(format_report(f"{title} (MAE, deg)", results[title]) + "\n")
     if args.json:
         args.json.write_text(json.dumps({"model": str(args.model), "results": results}, indent=1))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.temporal import replay
+from bench.temporal import oracle_headings, replay
 from bench.temporal_rate import replay_crowd
 from bench.worlds.heading_clips import PHASES, make_script, script_rows, walk_yaw
 from export.synthetic.figure import facing_vector
@@ -74,3 +74,18 @@ def test_crowd_replay_all_equals_replay_and_rr_alternates():
     used = [(rows[0][k][1][0] is not None, rows[1][k][1][0] is not None) for k in range(6)]
     assert used[0] == (True, False) and used[1] == (False, True) and used[2] == (True, False)
     assert all(r[1][2] is not None for r in rows[0])  # clip 0's person is predicted when skipped
+
+
+def test_oracle_averages_the_errors_of_the_last_window_by_hand():
+    # truth turning 10 deg a frame through the wrap; raw errors +20, -20, +20, +20 (frame 2 has no estimate)
+    gt = [350.0, 0.0, 10.0, 20.0, 30.0]
+    raw = [10.0, 340.0, None, 40.0, 50.0]
+    # 10 fps, 0.2 s: the last 2 scored frames. Frame 0: +20 alone; frame 1: mean of +20 and -20 = 0; frame 2:
+    # only -20 is left (its own estimate is missing); frame 3: -20 and... frame 2 skipped, so +20 alone; frame 4:
+    # +20 and +20
+    got = oracle_headings(gt, raw, fps=10.0, seconds=0.2)
+    want = [10.0, 0.0, 350.0, 40.0, 50.0]
+    np.testing.assert_allclose([(g - w + 180) % 360 - 180 for g, w in zip(got, want)], 0.0, atol=1e-9)
+    # a flip (180 deg) in a 3-frame window of zeros pulls the circular mean nowhere (two zeros win)
+    assert oracle_headings([0.0] * 3, [0.0, 180.0, 0.0], 10.0, 0.3)[2] == pytest.approx(0.0, abs=1e-9)
+    assert oracle_headings([0.0], [None], 10.0, 1.0) == [None]
