@@ -1,6 +1,6 @@
 """Tracker comparison on the scene sets: same detections, same scorer, same frame rate, every tracker.
 
-    python -m bench.track_compare [N] [--sets blobs ground crowd10 crowd15 crowd30] [--trackers ...]
+    python -m bench.track_compare [N] [--first-seed S] [--sets blobs ground crowd10 crowd15 crowd30] [--trackers ...]
     python -m bench.track_compare 5 ablations                  # each change of issue 15 alone, and without
     python -m bench.track_eval --synthetic 20 --compare         # the same table with N = 20
 
@@ -133,16 +133,18 @@ def markdown(rows, first: str = "tracker", header: bool = True) -> str:
 def main(argv=None) -> int:
     ap = CommandParser(prog="python -m bench.track_compare", description=__doc__.split("\n\n")[0])
     ap.add_argument("n", nargs="?", type=int, default=5, help="seeded scenes per set")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first .. first + n - 1 (default 0)")
     ap.add_argument("mode", nargs="?", choices=["compare", "ablations"], default="compare")
     ap.add_argument("--sets", nargs="+", default=list(SCENE_SETS), choices=list(SCENE_SETS))
     ap.add_argument("--trackers", nargs="+", default=list(DEFAULT_TRACKERS))
     args = ap.parse_args(argv)
-    if args.n < 1:
-        raise UsageError(f"n must be >= 1, got {args.n}")
+    if args.n < 1 or args.first_seed < 0:
+        raise UsageError(f"n must be >= 1 and --first-seed >= 0, got {args.n}, {args.first_seed}")
+    seeds = np.arange(args.first_seed, args.first_seed + args.n)
     if args.mode == "ablations":
-        print(markdown(ablations(np.arange(args.n), sets=args.sets), first="variant"))
+        print(markdown(ablations(seeds, sets=args.sets), first="variant"))
     else:
-        print(markdown(compare(np.arange(args.n), args.sets, args.trackers, log=sys.stderr)))
+        print(markdown(compare(seeds, args.sets, args.trackers, log=sys.stderr)))
     return 0
 
 

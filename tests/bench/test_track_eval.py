@@ -254,3 +254,16 @@ def test_box_scores_hand_counted():
     got = box_scores([scene], [reports])
     assert (got["id_switches"], got["false_positives"], got["missed"], got["gt_boxes"]) == (1, 2, 1, 6)
     assert got["mota"] == pytest.approx(1 - 4 / 6, abs=1e-4) and got["idf1"] == pytest.approx(8 / 13, abs=1e-4)
+
+
+def test_track_compare_takes_the_seeds_from_first_seed(capsys):
+    from bench.track_compare import main as compare_main
+    from bench.track_compare import run_set
+    assert compare_main(["1", "--first-seed", "3", "--sets", "blobs", "--trackers", "ours"]) == 0
+    row = capsys.readouterr().out.strip().splitlines()[-1].split("|")
+    want = {s: run_set("blobs", [s], "ours")["hota"] for s in (0, 3)}
+    assert want[0] != want[3]  # otherwise the check below could not tell the seeds apart
+    assert float(row[3]) == pytest.approx(want[3], abs=5e-4)
+    from runtime.errors import UsageError
+    with pytest.raises(UsageError, match="first-seed"):
+        compare_main(["2", "--first-seed", "-1", "--sets", "blobs", "--trackers", "ours"])
