@@ -95,14 +95,18 @@ def complete(det, hyp: int, full_wh) -> np.ndarray:
     return np.array([x1, y1, x2, y2])
 
 
-def keep_height(det, pred, hyp: int, part_max: float) -> int:
-    """The hypothesis to complete ``det`` by when a young track matched it: a box under ``part_max`` of the
-    prediction's height that matched as FULL (its part test failed, e.g. on width noise) is taken as the upper
-    part when its top edge is nearer the prediction's top than its bottom edge to the prediction's bottom, else
-    as the lower part; any other case keeps ``hyp``."""
-    if hyp != FULL or det[3] - det[1] > part_max * (pred[3] - pred[1]):
-        return hyp
-    return TOP if abs(det[1] - pred[1]) <= abs(det[3] - pred[3]) else BOTTOM
+def bound_shrink(full, pred, max_shrink: float) -> np.ndarray:
+    """The measurement for the filter from ``full`` (a detection matched as a full body) when it is shorter than
+    the prediction ``pred`` allows: a person's box height changes by a few per cent a frame, so a box under
+    ``h_p / (1 + max_shrink)`` is taken as the top (or bottom) part of a box of that height, by whichever of its
+    top or bottom edge is nearer the prediction's; ``full`` itself otherwise (and with ``max_shrink`` 0)."""
+    full = np.asarray(full, dtype=np.float64)
+    lo = (pred[3] - pred[1]) / (1.0 + max_shrink) if max_shrink > 0 else 0.0
+    if full[3] - full[1] >= lo:
+        return full
+    if abs(full[1] - pred[1]) <= abs(full[3] - pred[3]):
+        return np.array([full[0], full[1], full[2], full[1] + lo])
+    return np.array([full[0], full[3] - lo, full[2], full[3]])
 
 
 def _segment_distance(px, py, ax, ay, bx, by) -> tuple[np.ndarray, np.ndarray]:

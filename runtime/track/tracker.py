@@ -38,8 +38,8 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 5. tentative tracks against the high detections left (fused IoU >= ``tentative_iou``, as ByteTrack's
    unconfirmed stage): they never take a detection a track with an id could have;
 6. matched tracks are corrected with the detection completed to a full body (a part keeps the track's
-   size), so a partial box does not shrink the prediction; a track matched fewer than ``young_hits`` times
-   also completes a short box that matched as a full one (its filter would take that height almost whole).
+   size), so a partial box does not shrink the prediction; a box that matched as a full one may bring the
+   height down by at most the factor 1 + ``max_shrink`` (a shorter one is a part whose part test failed).
    The reported box is the detection itself (the crop follows what the detector saw). Tentative tracks with
    ``min_hits`` hits are confirmed in detection order;
 7. unmatched: tentative -> removed, confirmed -> lost, lost beyond its budget -> removed (``max_misses``
@@ -68,10 +68,10 @@ from runtime.track.cost import (
     FULL,
     INFEASIBLE,
     assign,
+    bound_shrink,
     complete,
     direction_consistency,
     gated_cost,
-    keep_height,
     part_similarity,
     recovery_cost,
 )
@@ -130,9 +130,9 @@ class TrackerConfig:
     #   before its last one; tracks that moved less than 0.1 box heights over them have no direction
     reupdate: bool = False  # a track re-found after a gap re-runs its filter along the straight path between
     #   its last matched box and the new one (OC-SORT's observation-centric re-update)
-    young_hits: int = 4  # a track matched fewer times than this (its filter's height set by one to three boxes)
-    #   completes a box under part_max of its predicted height, matched as a full box, to its height
-    #   (issue 26, fifth round: blob scenes; docs/tracking.md); 0 = off
+    max_shrink: float = 0.2  # a full-box match may bring the track's height down to h_pred / (1 + max_shrink) a
+    #   frame, no lower: a shorter box is a part (head and shoulders, legs) whose part test failed on width
+    #   (issue 26, fifth round; docs/tracking.md, stage 6); 0 = off
     frame_rate: float = 10.0  # frames per second of the stream: max_misses and recover_max_misses are counted
     #   at 10 fps (the rate they were measured at) and scaled by frame_rate / 10, so they mean the same time
 
@@ -150,8 +150,8 @@ class TrackerConfig:
             raise HoeError(f"min_hits must be >= 1 (1 = an id at the first match), got {self.min_hits}")
         if self.direction_frames < 1:
             raise HoeError(f"direction_frames must be >= 1, got {self.direction_frames}")
-        if self.young_hits < 0:
-            raise HoeError(f"young_hits must be >= 0 (0 = off), got {self.young_hits}")
+        if not (math.isfinite(self.max_shrink) and self.max_shrink >= 0):
+            raise HoeError(f"max_shrink must be a number >= 0 (0 = off), got {self.max_shrink}")
         if self.max_misses < 0 or self.recover_max_misses < 0:
             raise HoeError(f"max_misses and recover_max_misses must be >= 0, got {self.max_misses}, "
                            f"{self.recover_max_misses}")
@@ -416,9 +416,9 @@ class Tracker:
             t = self._tracks[i]
             p = pred[i]
             old_full, gap = t.full_box, t.misses + 1
-            if t.hits < c.young_hits:  # a young filter would take a short box's height almost whole
-                hyp = keep_height(boxes[j], p, hyp, c.part_max)
             t.full_box = complete(boxes[j], hyp, (p[2] - p[0], p[3] - p[1]))
+            if hyp == FULL:  # a box much shorter than the prediction is a part that failed its part test
+                t.full_box = bound_shrink(t.full_box, p, c.max_shrink)
             t.centres = [*t.centres[-(keep - 1):], (t.age, 0.5 * (t.full_box[0] + t.full_box[2]),
                                                     0.5 * (t.full_box[1] + t.full_box[3]))]
             if c.reupdate and gap > 1 and t.kf_at_match is not None:  # re-update along the virtual path

@@ -12,8 +12,8 @@ from runtime.track.cost import (
     LEFT,
     RIGHT,
     TOP,
+    bound_shrink,
     complete,
-    keep_height,
     part_similarity,
     recovery_cost,
 )
@@ -56,13 +56,12 @@ def test_completion_keeps_the_seen_edges(hyp, expected):
     np.testing.assert_allclose(complete([5, 10, 25, 30], hyp, (40, 100)), expected)
 
 
-def test_keep_height_hand_cases():
-    pred = [0, 0, 40, 100]  # P: 100 tall, part_max 0.8 -> boxes up to 80 tall count as short
-    assert keep_height([5, 2, 30, 50], pred, FULL, 0.8) == TOP  # top edge 2 from P's top, bottom 50 from its bottom
-    assert keep_height([5, 60, 30, 98], pred, FULL, 0.8) == BOTTOM  # 60 from the top, 2 from the bottom
-    assert keep_height([5, 10, 30, 90], pred, FULL, 0.8) == TOP  # 10 and 10: a tie goes to the upper part
-    assert keep_height([5, 0, 30, 81], pred, FULL, 0.8) == FULL  # 81 > 80: the person with noise
-    assert keep_height([5, 60, 30, 98], pred, LEFT, 0.8) == LEFT  # a part already: kept
+def test_bound_shrink_hand_cases():
+    pred = [0, 0, 40, 120]  # P: 120 tall; max_shrink 0.2 -> a full-box match keeps at least 120 / 1.2 = 100
+    np.testing.assert_allclose(bound_shrink([5, 2, 30, 50], pred, 0.2), [5, 2, 30, 102])  # top edge nearer: top part
+    np.testing.assert_allclose(bound_shrink([5, 60, 30, 118], pred, 0.2), [5, 18, 30, 118])  # bottom edge nearer
+    np.testing.assert_allclose(bound_shrink([5, 10, 30, 110], pred, 0.2), [5, 10, 30, 110])  # 100 tall: kept as is
+    np.testing.assert_allclose(bound_shrink([5, 2, 30, 50], pred, 0.0), [5, 2, 30, 50])  # 0: off
 
 
 def walk(tr, frames, view=lambda f, b: (b, 0.9)):
@@ -159,13 +158,13 @@ def test_a_standing_track_is_recovered_all_around_its_last_box():
     assert run(170, recover_dist=0.4) == [1]
 
 
-def test_a_short_box_in_a_tracks_first_frames_does_not_shrink_it():
-    # issue 26, fifth round (the blob scenes: a far walker's blob shows only head and shoulders for a frame).
-    # A 14 x 48 person standing at x = 620; at its third frame the detector sees the upper half, and narrower
+def test_a_short_box_matched_as_a_full_one_does_not_halve_the_track():
+    # issue 26, fifth round (the blob scenes: a walker's blob shows only head and shoulders for a frame).
+    # A 14 x 48 person standing at x = 620; at frame `half_at` the detector sees the upper half, and narrower
     # (9 x 24, [620, 225, 629, 249]): the top-part hypothesis [620, 226, 634, 250] fails (IoU 207 / 345 = 0.6 <
-    # part_iou 0.7), plain IoU 207 / 681 = 0.30 (fused 0.27) passes the 0.2 gate: a full-box match. A filter set by two
-    # boxes takes most of that measurement (its first covariance is the birth's wide one): the track's height
-    # went to about half, the full box of the next frame missed it, and a new id was born.
+    # part_iou 0.7), plain IoU 207 / 681 = 0.30 (fused 0.27) passes the 0.2 gate: a full-box match. A filter set
+    # by two boxes (the birth's wide covariance) took most of that height; the full box of the next frame then
+    # missed the halved prediction and was born anew. Now the measurement keeps 48 / 1.2 = 40 px of height.
     def run(half_at, **kw):
         tr = Tracker(**kw)
         ids = []
@@ -174,6 +173,7 @@ def test_a_short_box_in_a_tracks_first_frames_does_not_shrink_it():
             ids.append([t.id for t in tr.update(dets([box]))])
         return ids
     assert run(2) == [[], [1], [1], [1], [1], [1]]
-    assert run(2, young_hits=0) == [[], [1], [1], [], [2], [2]]  # the rule off: the old behaviour
+    assert run(2, max_shrink=0) == [[], [1], [1], [], [2], [2]]  # the rule off: the old behaviour
     # a track matched 4 times already has a settled height: the same box does not cost its id, rule or no rule
-    assert run(5, young_hits=0)[5:] == [[1], [1], [1], [1]]
+    assert run(5, max_shrink=0)[5:] == [[1], [1], [1], [1]]
+    assert run(5)[5:] == [[1], [1], [1], [1]]
