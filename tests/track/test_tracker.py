@@ -357,6 +357,8 @@ def test_recovery_bridges_a_splice_in_the_video():
     ({"min_hits": 0}, "min_hits must be >= 1"),
     ({"max_misses": -1}, "max_misses and recover_max_misses must be >= 0"),
     ({"recover_height_ratio": 0.5}, "recover_height_ratio >= 1"),
+    ({"max_shrink": -0.1}, "max_shrink must be a number >= 0"),
+    ({"max_shrink": float("nan")}, "max_shrink must be a number >= 0"),
     ({"match_ious": 0.3}, "unknown tracker setting(s) match_ious"),
 ])
 def test_bad_settings_fail_with_one_line(kw, message):
