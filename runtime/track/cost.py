@@ -104,9 +104,8 @@ def bound_shrink(full, pred, max_shrink: float) -> np.ndarray:
     lo = (pred[3] - pred[1]) / (1.0 + max_shrink) if max_shrink > 0 else 0.0
     if full[3] - full[1] >= lo:
         return full
-    if abs(full[1] - pred[1]) <= abs(full[3] - pred[3]):
-        return np.array([full[0], full[1], full[2], full[1] + lo])
-    return np.array([full[0], full[3] - lo, full[2], full[3]])
+    part = TOP if abs(full[1] - pred[1]) <= abs(full[3] - pred[3]) else BOTTOM
+    return complete(full, part, (full[2] - full[0], lo))  # the seen edge kept, height lo from it
 
 
 def _segment_distance(px, py, ax, ay, bx, by) -> tuple[np.ndarray, np.ndarray]:

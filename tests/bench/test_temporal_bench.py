@@ -81,8 +81,8 @@ def test_oracle_averages_the_errors_of_the_last_window_by_hand():
     gt = [350.0, 0.0, 10.0, 20.0, 30.0]
     raw = [10.0, 340.0, None, 40.0, 50.0]
     # 10 fps, 0.2 s: the last 2 scored frames. Frame 0: +20 alone; frame 1: mean of +20 and -20 = 0; frame 2:
-    # only -20 is left (its own estimate is missing); frame 3: -20 and... frame 2 skipped, so +20 alone; frame 4:
-    # +20 and +20
+    # only -20 is left (its own estimate is missing); frame 3: frames 2 and 3, frame 2 skipped, so +20 alone;
+    # frame 4: +20 and +20
     got = oracle_headings(gt, raw, fps=10.0, seconds=0.2)
     want = [10.0, 0.0, 350.0, 40.0, 50.0]
     np.testing.assert_allclose([(g - w + 180) % 360 - 180 for g, w in zip(got, want)], 0.0, atol=1e-9)
