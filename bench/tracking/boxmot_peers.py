@@ -68,17 +68,22 @@ def settings_for(name: str, fps: float) -> tuple[str, dict]:
     return base, s
 
 
-def run_peer(name: str, scenes, fps: float, overrides: dict | None = None) -> tuple[list[list[list[Track]]], float]:
-    """Reports (per scene, per frame, Tracks) of peer ``name`` on ``scenes`` (``overrides``: settings over the
-    peer's, for the sweep); and ms per frame (update only)."""
+def run_peer(name: str, scenes, fps, overrides: dict | None = None,
+             sizes=None) -> tuple[list[list[list[Track]]], float]:
+    """Reports (per scene, per frame, Tracks) of peer ``name`` on ``scenes`` (``fps``: one rate, or one per scene;
+    ``overrides``: settings over the peer's, for the sweep; ``sizes``: (width, height) per scene, 960 x 540 when
+    None); and ms per frame (update only)."""
     if not available():
         raise HoeError(f"the boxmot peers need boxmot in its own environment at {PYTHON} (or BOXMOT_PYTHON); "
                        "see bench/README.md, tracking section")
-    base, settings = settings_for(name, fps)
+    rates = [float(r) for r in fps] if np.ndim(fps) else [float(fps)] * len(scenes)
+    base, settings = settings_for(name, rates[0] if rates else 10.0)
     settings.update(overrides or {})
     arrays = {"tracker": np.array(base), "settings": np.array(json.dumps(settings)),
               "n_scenes": np.array(len(scenes)), "frames": np.array([len(s.detections) for s in scenes])}
     for i, scene in enumerate(scenes):
+        arrays[f"settings_{i}"] = np.array(json.dumps({**settings_for(name, rates[i])[1], **(overrides or {})}))
+        arrays[f"size_{i}"] = np.array(sizes[i] if sizes is not None else (960, 540))
         rows = [np.column_stack([np.full(len(d), f), np.asarray(d.boxes, np.float64).reshape(-1, 4),
                                  np.asarray(d.scores, np.float64)]) for f, d in enumerate(scene.detections)]
         arrays[f"dets_{i}"] = np.vstack(rows) if rows else np.zeros((0, 6))

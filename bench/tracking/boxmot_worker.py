@@ -6,12 +6,14 @@ opencv-python-headless.
     /work/venvs/boxmot/bin/python bench/tracking/boxmot_worker.py IN.npz OUT.npz
 
 IN holds ``tracker`` (bytetrack | ocsort | botsort), ``settings`` (JSON: keyword arguments for the tracker),
-``fps``, ``n_scenes`` and, per scene s, ``dets_s`` (all detections, (N, 6): frame, x1, y1, x2, y2, score).
+``n_scenes`` and, per scene s, ``dets_s`` (all detections, (N, 6): frame, x1, y1, x2, y2, score) and optionally
+``settings_s`` (that scene's settings, e.g. its frame rate) and ``size_s`` (its image width, height).
 OUT holds per scene ``tracks_s`` ((M, 7): frame, id, detection index within its frame, x1, y1, x2, y2 of
 that detection), ``seconds`` and ``cpu_seconds`` (the summed wall and thread CPU time of the ``update`` calls)
 and ``frames``.
-Every tracker gets class 0 for every box and a blank 960 x 540 frame (the motion-only trackers read only its
-size; BoT-SORT's camera-motion compensation is switched off in the settings, the camera being fixed).
+Every tracker gets class 0 for every box and a blank frame of the scene's size (960 x 540 when not given; the
+motion-only trackers read only its size); BoT-SORT's camera-motion compensation is switched off in the
+settings (the frames are blank).
 """
 from __future__ import annotations
 
@@ -40,11 +42,13 @@ def main(argv) -> int:
     name = str(data["tracker"])
     settings = json.loads(str(data["settings"]))
     frames_per_scene = [int(v) for v in data["frames"]]
-    img = np.zeros((540, 960, 3), np.uint8)
     out, seconds, cpu = {}, 0.0, 0.0
     for s in range(int(data["n_scenes"])):
         dets = data[f"dets_{s}"]
-        trk = make(name, settings)
+        scene_settings = json.loads(str(data[f"settings_{s}"])) if f"settings_{s}" in data else settings
+        w, h = (int(v) for v in data[f"size_{s}"]) if f"size_{s}" in data else (960, 540)
+        img = np.zeros((h, w, 3), np.uint8)
+        trk = make(name, scene_settings)
         rows = []
         for f in range(frames_per_scene[s]):
             d = dets[dets[:, 0] == f]
