@@ -49,9 +49,7 @@ import math
 
 import numpy as np
 
-
-def _usable(x) -> bool:
-    return x is not None and math.isfinite(x)
+from runtime.hoe.temporal import usable
 
 
 class GridHeadingFilter:
@@ -118,7 +116,7 @@ class GridHeadingFilter:
     def update(self, deg: float, conf: float, probs=None, walk=None) -> float | None:
         """Predict one frame, then multiply by this frame's likelihood (and the walking cue W when ``walk`` =
         (heading deg, speed m/s) is given); an unusable estimate only predicts."""
-        if not (_usable(deg) and _usable(conf)):
+        if not usable(deg, conf):
             return self.predict(walk)
         like = self.likelihood(deg, conf, probs)
         w = self.walk_weight(*walk) if walk is not None else None
@@ -138,7 +136,7 @@ class GridHeadingFilter:
 
     def walk_weight(self, heading_deg: float, speed_mps: float) -> np.ndarray | None:
         """W_j of the module docstring (N,), in [walk_floor, 1]; None for a cue that is not a number."""
-        if not (_usable(heading_deg) and _usable(speed_mps) and speed_mps > 0):
+        if not (usable(heading_deg, speed_mps) and speed_mps > 0):
             return None
         kappa = self.walk_kappa * min(1.0, float(speed_mps) / self.walk_ref)
         return self.walk_floor + (1.0 - self.walk_floor) * np.exp(

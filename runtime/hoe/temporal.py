@@ -21,6 +21,10 @@ wrap: no angle is ever averaged or differenced without wrapping the difference t
   acceleration's share, so H = [1, -T] and R grows by that share's variance, q T^4 / 4 (the angle entry of
   the white-acceleration Q over T; its correlation with the state's own process noise is ignored). a = 0 is
   the plain update above.
+- ``GatedSmoother``: the one place every heading smoother's shared steps live (temporal_filters.py's
+  protocol): the gate runs on every frame whatever the filter; ``update`` fuses this frame's estimate when it
+  is ``usable`` (finite, confidence >= min_confidence) and only predicts otherwise; ``coast`` ages the gate and
+  predicts; ``reset`` clears both. A subclass names its filter's predict (``_predict``) and fuse (``_fuse``).
 - ``TrackSmoother``: the gate then the filter, for one track. The filter is fed the gate's pick only when
   that pick is a sample it has not seen (a pick held for several frames is not counted again as new
   evidence); otherwise it coasts. The picks' order is monotonic, so one counter suffices.
@@ -37,8 +41,10 @@ from filterpy.kalman import KalmanFilter
 from runtime.geometry import wrap180, wrap360
 
 
-def _usable(deg, conf) -> bool:
-    return deg is not None and conf is not None and math.isfinite(deg) and math.isfinite(conf)
+def usable(deg, conf=0.0, min_conf: float = -math.inf) -> bool:
+    """An estimate a filter may use: both numbers given and finite, the confidence at least ``min_conf``."""
+    return (deg is not None and conf is not None and math.isfinite(deg) and math.isfinite(conf)
+            and conf >= min_conf)
 
 
 class ConfidenceGate:
@@ -58,7 +64,7 @@ class ConfidenceGate:
 
     def update(self, deg: float, conf: float) -> tuple[float, float] | None:
         """Add this frame's estimate; return (deg, conf) of the most confident usable one in the window."""
-        self._buf.append((self._seq, wrap360(deg), float(conf)) if _usable(deg, conf) else None)
+        self._buf.append((self._seq, wrap360(deg), float(conf)) if usable(deg, conf) else None)
         self._seq += 1
         return self._pick()
 
@@ -108,7 +114,7 @@ class AngleKalman:
         """Predict one frame, then fuse one measurement taken ``age`` frames ago (0 = this frame); returns the
         smoothed angle in [0, 360). A non-finite one only coasts."""
         self.last_outlier = False
-        if not _usable(deg, conf):
+        if not usable(deg, conf):
             out = self.predict()
             return math.nan if out is None else out
         r = self.measurement_var(conf)
@@ -157,7 +163,45 @@ class AngleKalman:
         return kf
 
 
-class TrackSmoother:
+class GatedSmoother:
+    """The paper's gate plus one heading filter, for one track (see the module docstring): the steps every
+    smoother shares. ``filter`` has ``std_deg``, ``reset()``; a subclass gives ``_predict(walk)`` (one frame
+    without a measurement) and ``_fuse(deg, conf, probs, walk)`` (one frame with a usable one)."""
+
+    def __init__(self, window: int, min_confidence: float, filt):
+        self.gate = ConfidenceGate(window, min_confidence)
+        self.filter = filt
+        self.min_confidence = float(min_confidence)
+
+    @property
+    def std_deg(self) -> float | None:
+        return self.filter.std_deg
+
+    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
+        """This frame's estimate: (the gate's pick or None, the smoothed heading or None)."""
+        pick = self.gate.update(deg, conf)
+        gated = None if pick is None else pick[0]
+        if not usable(deg, conf, self.min_confidence):
+            return gated, self._predict(walk)
+        return gated, self._fuse(deg, conf, probs, walk)
+
+    def coast(self, walk=None) -> float | None:
+        """A frame without an estimate for this track (coasting box, or skipped by the per-frame budget)."""
+        self.gate.skip()
+        return self._predict(walk)
+
+    def reset(self) -> None:
+        self.gate.reset()
+        self.filter.reset()
+
+    def _predict(self, walk) -> float | None:
+        raise NotImplementedError
+
+    def _fuse(self, deg: float, conf: float, probs, walk) -> float | None:
+        raise NotImplementedError
+
+
+class TrackSmoother(GatedSmoother):
     """Gate + Kalman for one track: ``update(deg, conf)`` -> (gated_deg | None, smoothed_deg | None).
 
     Each new pick of the gate is fed to the Kalman filter once: as if it were this frame's measurement (the
@@ -167,13 +211,12 @@ class TrackSmoother:
     fuse_age = False
 
     def __init__(self, window: int = 5, min_confidence: float = 0.0, dt: float = 0.1, **kalman_kw):
-        self.gate = ConfidenceGate(window, min_confidence)
-        self.kalman = AngleKalman(dt=dt, **kalman_kw)
+        super().__init__(window, min_confidence, AngleKalman(dt=dt, **kalman_kw))
         self._fed_seq = -1
 
     @property
-    def std_deg(self) -> float | None:
-        return self.kalman.std_deg
+    def kalman(self) -> AngleKalman:
+        return self.filter
 
     def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
         """``probs`` (the model's distribution) is not used by the paper's rule; accepted for the protocol."""
@@ -185,12 +228,9 @@ class TrackSmoother:
             return pick[0], self.kalman.update(pick[0], pick[1], age=self.gate.pick_age if self.fuse_age else 0)
         return pick[0], self.kalman.predict()
 
-    def coast(self, walk=None) -> float | None:
-        """A frame without an estimate for this track (coasting box, or skipped by the per-frame budget)."""
-        self.gate.skip()
-        return self.kalman.predict()
-
     def reset(self) -> None:
-        self.gate.reset()
-        self.kalman.reset()
+        super().reset()
         self._fed_seq = -1
+
+    def _predict(self, walk) -> float | None:
+        return self.kalman.predict()

@@ -24,11 +24,10 @@ Which is the default and why: bench/README.md, section Temporal (``python -m ben
 """
 from __future__ import annotations
 
-import math
 from typing import Protocol, runtime_checkable
 
 from runtime.hoe.grid_filter import GridHeadingFilter
-from runtime.hoe.temporal import AngleKalman, ConfidenceGate, TrackSmoother
+from runtime.hoe.temporal import AngleKalman, ConfidenceGate, GatedSmoother, TrackSmoother
 
 TEMPORAL_FILTERS = ("paper", "delayed", "kalman", "grid")
 DEFAULT_TEMPORAL = "grid"  # chosen on bench.temporal's clips: bench/README.md, section Temporal
@@ -54,71 +53,50 @@ class HeadingSmoother(Protocol):
     def reset(self) -> None: ...
 
 
-def _usable(deg, conf, min_conf: float) -> bool:
-    return (deg is not None and conf is not None and math.isfinite(deg) and math.isfinite(conf)
-            and conf >= min_conf)
-
-
 class DelayedSmoother(TrackSmoother):
     """The gate's pick fused with its age (see the module docstring): the paper's smoother with ``fuse_age``."""
 
     fuse_age = True
 
 
-class KalmanSmoother:
+class KalmanSmoother(GatedSmoother):
     """Every frame's estimate into the Kalman filter (see the module docstring)."""
 
     def __init__(self, window: int = 5, min_confidence: float = 0.0, dt: float = 0.1, gate_chi2=None, **kalman_kw):
-        self.gate = ConfidenceGate(window, min_confidence)
-        self.kalman = AngleKalman(dt=dt, gate_chi2=KALMAN_GATE_CHI2 if gate_chi2 is None else gate_chi2,
-                                  **kalman_kw)
-        self.min_confidence = float(min_confidence)
+        super().__init__(window, min_confidence, AngleKalman(
+            dt=dt, gate_chi2=KALMAN_GATE_CHI2 if gate_chi2 is None else gate_chi2, **kalman_kw))
 
     @property
-    def std_deg(self) -> float | None:
-        return self.kalman.std_deg
+    def kalman(self) -> AngleKalman:
+        return self.filter
 
-    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
-        pick = self.gate.update(deg, conf)
-        if not _usable(deg, conf, self.min_confidence):
-            return None if pick is None else pick[0], self.kalman.predict()
-        return None if pick is None else pick[0], self.kalman.update(deg, conf)
-
-    def coast(self, walk=None) -> float | None:
-        self.gate.skip()
+    def _predict(self, walk) -> float | None:
         return self.kalman.predict()
 
-    def reset(self) -> None:
-        self.gate.reset()
-        self.kalman.reset()
+    def _fuse(self, deg, conf, probs, walk) -> float | None:
+        return self.kalman.update(deg, conf)
 
 
-class GridSmoother:
+class GridSmoother(GatedSmoother):
     """Every frame's distribution into the histogram filter (see the module docstring)."""
 
     def __init__(self, window: int = 5, min_confidence: float = 0.0, dt: float = 0.1, **grid_kw):
-        self.gate = ConfidenceGate(window, min_confidence)
-        self.grid = GridHeadingFilter(dt=dt, **grid_kw)
-        self.min_confidence = float(min_confidence)
+        super().__init__(window, min_confidence, GridHeadingFilter(dt=dt, **grid_kw))
 
     @property
-    def std_deg(self) -> float | None:
-        return self.grid.std_deg
+    def grid(self) -> GridHeadingFilter:
+        return self.filter
 
-    def update(self, deg: float, conf: float, probs=None, walk=None) -> tuple[float | None, float | None]:
-        pick = self.gate.update(deg, conf)
-        cue = None if walk is None else (walk.heading_deg, walk.speed_mps)
-        if not _usable(deg, conf, self.min_confidence):
-            return None if pick is None else pick[0], self.grid.predict(cue)
-        return None if pick is None else pick[0], self.grid.update(deg, conf, probs, cue)
+    def _predict(self, walk) -> float | None:
+        return self.grid.predict(_cue(walk))
 
-    def coast(self, walk=None) -> float | None:
-        self.gate.skip()
-        return self.grid.predict(None if walk is None else (walk.heading_deg, walk.speed_mps))
+    def _fuse(self, deg, conf, probs, walk) -> float | None:
+        return self.grid.update(deg, conf, probs, _cue(walk))
 
-    def reset(self) -> None:
-        self.gate.reset()
-        self.grid.reset()
+
+def _cue(walk):
+    """The grid filter's (heading deg, speed m/s) of a ``WalkCue`` (None without one)."""
+    return None if walk is None else (walk.heading_deg, walk.speed_mps)
 
 
 def make_smoother(kind: str, window: int = 5, min_confidence: float = 0.0, dt: float = 0.1,
