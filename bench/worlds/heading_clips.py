@@ -117,6 +117,12 @@ def script_rows(segments, fps: float):
 def render_clip(out_dir, seed: int, fps: float) -> Path:
     """Render clip ``seed`` at ``fps`` into ``out_dir`` (clip.mp4, gt.json, boxes.jsonl); returns out_dir.
     Reuses an existing complete rendering."""
+    return render_rows(out_dir, script_rows(make_script(seed), fps), seed, fps)
+
+
+def render_rows(out_dir, rows, seed: int, fps: float) -> Path:
+    """Render per-frame rows (``script_rows``' tuples) with scene ``seed`` into ``out_dir``; returns out_dir.
+    Reuses an existing complete rendering."""
     out = Path(out_dir)
     if (out / "gt.json").exists():
         return out
@@ -139,7 +145,7 @@ def render_clip(out_dir, seed: int, fps: float) -> Path:
     writer = cv2.VideoWriter(str(out / "clip.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
     frames = []
     with open(out / "boxes.jsonl", "w") as boxes_f:
-        for i, (t, x, z, yaw, gait, walking, name) in enumerate(script_rows(make_script(seed), fps)):
+        for i, (t, x, z, yaw, gait, walking, name) in enumerate(rows):
             pose = Pose(phase=gait, stride=0.4 if walking else 0.0, knee=0.6 if walking else 0.05, elbow=0.3)
             placement = Placement(position=np.array([x, CAM_HEIGHT, z]), facing=facing_vector(yaw))
             parts = build_parts(pose_skeleton(pose), placement, app, light)
