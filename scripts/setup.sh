@@ -40,12 +40,12 @@ if [ "$PROFILE" != all ]; then
 fi
 
 # --- all: the test command's install -------------------------------------------------------------------------
-# Every extra the tests exercise: export (torch CPU), dev, openvino, ros, foxglove and bench. torch is pinned to
-# 2.13.0, the CPU build this machine type has on disk, so no CUDA build is pulled. The two ByteTrack packages
+# Every extra the tests exercise: export (torch CPU), dev, openvino, ros, foxglove, bench and batch (Ray core, an
+# 81 MB wheel). torch is pinned to 2.13.0, the CPU build this machine type has on disk, so no CUDA build is pulled. The two ByteTrack packages
 # that bench.track_eval compares against go in without their dependencies: trackers requires opencv-python,
 # which would clobber opencv-python-headless (their real run-time needs are in the bench extra).
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[export,dev,openvino,ros,foxglove,bench]"
+.venv/bin/python -m pip install -q -e ".[export,dev,openvino,ros,foxglove,bench,batch]"
 .venv/bin/python -m pip install -q --no-deps supervision==0.30.9 trackers==2.6.1
 # ROS 2 (extra [ros2]: rclpy and messages, CPython 3.11 only; ~250 MB, ~20 s from a warm pip cache), then the
 # vision_msgs/foxglove_msgs type support for the live node's tests: the first build on a machine takes ~1.5 min on

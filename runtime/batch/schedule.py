@@ -1,0 +1,176 @@
+"""The driver's side on Ray: connect, ship the model files, one task per recording, retry the lost ones.
+
+Each recording is one Ray task (``task.run_recording``) asking for ``cpus_per_task`` CPUs, submitted all at once
+so Ray's scheduler keeps every worker busy. Ray's own task retries are off (``max_retries=0``): the driver
+retries itself, because it must first remove the dead attempt's temporary outputs (their names carry the
+attempt's token) and count the attempts in the manifest. What ends an attempt:
+
+- the task returns (``task.Outcome``): exit 0 is done; 3 (the input broke mid-way, the frames before it kept)
+  and 1 (a bad input) are failed with hoe-infer's line and not retried (the same input fails the same way);
+  2 (an option hoe-infer refuses) stops the whole batch, since every recording would fail alike;
+- the worker dies (``ray.exceptions.RayError`` other than a task's own exception: the process was killed or
+  crashed, ran out of memory, its machine left the cluster) or the task was interrupted (exit 130): the
+  recording is submitted again, up to ``retries`` times, then failed with the reason;
+- the task raised (a bug): failed with the exception's first line, not retried.
+
+Connecting: ``address`` None starts a local Ray runtime for this run (``num_cpus``, default all cores, no
+dashboard); otherwise ``ray.init(address=...)`` joins a cluster (``auto``, ``HOST:PORT``, ``ray://HOST:PORT``).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from runtime.batch.task import Job, Outcome, ShippedFile, remove_outputs, run_recording
+from runtime.errors import EXIT_BROKEN, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, HoeError, first_line
+
+POLL_S = 0.5  # how often the driver looks at finished tasks and running outputs
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise HoeError("hoe-batch runs on Ray, which is not installed: pip install 'parthoe-edge[batch]'") from None
+    return ray
+
+
+def connect(address: str | None, num_cpus: int | None):
+    """ray.init for the batch; HoeError when the cluster cannot be reached."""
+    ray = import_ray()
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a batch run never reports usage anywhere
+    kw = {"logging_level": logging.WARNING, "log_to_driver": False}
+    try:
+        if address:
+            ray.init(address=address, **kw)
+        else:
+            ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, **kw)
+    except Exception as e:  # ConnectionError, RuntimeError, ValueError: Ray's own wording, in one line
+        where = f"the Ray cluster at {address}" if address else "a local Ray runtime"
+        raise HoeError(f"cannot start or reach {where}: {first_line(e)}") from None
+    return ray
+
+
+def ship(ray, files: dict[str, ShippedFile], limit_bytes: float) -> dict[str, ShippedFile]:
+    """Put each file up to ``limit_bytes`` into the object store once (the workers read it only when they do not
+    have the same bytes at the same path)."""
+    out = {}
+    for dest, f in files.items():
+        if f.size <= limit_bytes:
+            with open(f.path, "rb") as fh:
+                f = replace(f, ref=ray.put(fh.read()))
+        out[dest] = f
+    return out
+
+
+@dataclass
+class Attempt:
+    job: Job
+    number: int  # 1 = the first attempt
+
+
+@dataclass
+class Finished:
+    """The end of one recording in this batch."""
+
+    key: str
+    state: str  # "done" or "failed"
+    outcome: Outcome | None  # the last attempt's, when it returned
+    error: str | None
+    attempts: int
+
+
+def crash_reason(ray, e: Exception) -> str:
+    ex = ray.exceptions
+    if isinstance(e, ex.OutOfMemoryError):
+        return "its worker ran out of memory and was killed"
+    if isinstance(e, ex.NodeDiedError):
+        return "its worker's machine left the cluster"
+    if isinstance(e, ex.WorkerCrashedError):
+        return "its worker died (killed, or crashed)"
+    return first_line(e)
+
+
+class Scheduler:
+    """Runs the jobs to the end. ``on_start(key, attempt)``, ``on_finish(Finished)`` and ``on_poll(live)``
+    (``live``: the in-flight attempts) let the caller keep the manifest and the progress line."""
+
+    def __init__(self, ray, jobs: list[Job], cpus_per_task: int, retries: int,
+                 on_start: Callable[[str, int, Job], None], on_finish: Callable[[Finished], None],
+                 on_poll: Callable[[list[Attempt]], None]):
+        self.ray, self.retries = ray, retries
+        self.remote = ray.remote(run_recording).options(num_cpus=cpus_per_task, max_retries=0)
+        self.jobs = jobs
+        self.on_start, self.on_finish, self.on_poll = on_start, on_finish, on_poll
+        self.live: dict = {}  # ObjectRef -> Attempt
+        self.usage_error: str | None = None
+
+    def _submit(self, job: Job, number: int) -> None:
+        job = replace(job, token=secrets.token_hex(4))
+        self.live[self.remote.remote(job)] = Attempt(job, number)
+        self.on_start(job.key, number, job)
+
+    def run(self) -> None:
+        """Until every job has finished; on Ctrl-C (KeyboardInterrupt) the running attempts are cancelled and
+        their temporary outputs removed before it propagates."""
+        for job in self.jobs:
+            self._submit(job, 1)
+        try:
+            while self.live:
+                ready, _ = self.ray.wait(list(self.live), num_returns=len(self.live), timeout=POLL_S)
+                for ref in ready:
+                    self._collect(ref, self.live.pop(ref))
+                self.on_poll(list(self.live.values()))
+                if self.usage_error is not None:
+                    self.cancel()
+        except BaseException:
+            self.cancel()
+            raise
+
+    def cancel(self) -> None:
+        """Stop every running attempt (its worker is killed) and remove its temporary outputs."""
+        for ref, attempt in list(self.live.items()):
+            self.ray.cancel(ref, force=True)
+        for ref, attempt in list(self.live.items()):
+            try:
+                self.ray.get(ref, timeout=30)
+            except Exception:
+                pass
+            remove_outputs(attempt.job.temps().values())
+        self.live.clear()
+
+    def _collect(self, ref, attempt: Attempt) -> None:
+        ex = self.ray.exceptions
+        job, n = attempt.job, attempt.number
+        try:
+            outcome: Outcome = self.ray.get(ref)
+        except ex.RayTaskError as e:  # the task's own exception: a bug, retrying will not help
+            remove_outputs(job.temps().values())
+            self.on_finish(Finished(job.key, "failed", None, f"internal error: {first_line(e.cause or e)}", n))
+            return
+        except ex.TaskCancelledError:
+            remove_outputs(job.temps().values())
+            return
+        except ex.RayError as e:  # the worker is gone: killed, out of memory, machine lost
+            self._retry_or_fail(attempt, crash_reason(self.ray, e))
+            return
+        if outcome.status == EXIT_OK:
+            self.on_finish(Finished(job.key, "done", outcome, None, n))
+        elif outcome.status in (EXIT_BROKEN, EXIT_ERROR):
+            self.on_finish(Finished(job.key, "failed", outcome, outcome.error, n))
+        elif outcome.status == EXIT_USAGE:
+            self.usage_error = outcome.error
+            self.on_finish(Finished(job.key, "failed", outcome, outcome.error, n))
+        else:  # EXIT_INTERRUPTED: its worker was asked to stop (a node draining, a signal)
+            self._retry_or_fail(attempt, f"its worker was interrupted (exit {EXIT_INTERRUPTED})")
+
+    def _retry_or_fail(self, attempt: Attempt, reason: str) -> None:
+        remove_outputs(attempt.job.temps().values())
+        if attempt.number <= self.retries:
+            self._submit(attempt.job, attempt.number + 1)
+        else:
+            tries = f"{attempt.number} attempts" if attempt.number > 1 else "1 attempt"
+            self.on_finish(Finished(attempt.job.key, "failed", None, f"{reason} ({tries})", attempt.number))
