@@ -117,3 +117,26 @@ def test_no_docs_line_is_over_300_characters(path):
 
 def test_bench_readme_is_a_reference_of_at_most_400_lines():
     assert len(BENCH.splitlines()) <= MAX_BENCH_LINES
+
+
+def test_the_node_parameter_table_lists_every_parameter_with_its_default():
+    from runtime.ros.node_params import PARAMETERS
+
+    text = (REPO / "docs" / "robot_outputs.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in table_under(text, "Parameters").splitlines()[2:]:
+        name, default = (c.strip() for c in line.strip("|").split("|")[:2])
+        rows[name.strip("`")] = default
+    assert set(rows) == set(PARAMETERS)
+    for name, (default, _) in PARAMETERS.items():
+        cell = rows[name]
+        if name == "model":
+            assert cell == "required"
+        elif isinstance(default, bool):
+            assert cell == str(default).lower(), name
+        elif isinstance(default, (int, float)):
+            assert float(cell.split()[0]) == default, name
+        elif isinstance(default, list):
+            assert cell.split()[0] == f"`{default}`".replace("'", ""), name
+        else:
+            assert cell.split()[0] == f"`{default or chr(34) * 2}`", name
