@@ -41,15 +41,19 @@ def table_under(markdown: str, heading: str) -> str:
     lines = markdown.splitlines()
     starts = [i for i, line in enumerate(lines) if re.fullmatch(r"#{1,6} " + re.escape(heading), line.strip())]
     assert starts, f'bench/README.md has no heading "{heading}"'
+    return first_table(lines[starts[0] + 1:], heading)
+
+
+def first_table(lines: list[str], where: str) -> str:
     table = []
-    for line in lines[starts[0] + 1:]:
+    for line in lines:
         if line.startswith("#"):
             break
         if line.startswith("|"):
             table.append(line)
         elif table:
             break
-    assert table, f'bench/README.md has no table under "{heading}"'
+    assert table, f'no table under "{where}"'
     return "\n".join(table)
 
 
@@ -140,3 +144,19 @@ def test_the_node_parameter_table_lists_every_parameter_with_its_default():
             assert cell.split()[0] == f"`{default}`".replace("'", ""), name
         else:
             assert cell.split()[0] == f"`{default or chr(34) * 2}`", name
+
+
+def test_the_usage_pages_speed_table_quotes_the_latency_tables():
+    """docs/usage.md's "Which file to run" quotes each file's speed on the AMX and the AVX2 host: each figure is a cell
+    of the bench/README.md table of that host."""
+    usage = (REPO / "docs" / "usage.md").read_text(encoding="utf-8")
+    table = first_table(usage[usage.index("**Which file to run.**"):].splitlines(), "Which file to run")
+    hosts = {1: table_under(BENCH, "HOE per crop (AMX host)"), 2: table_under(BENCH, "HOE per crop (AVX2 host)")}
+    quoted = 0
+    for line in table.splitlines()[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        for column, source in hosts.items():
+            for figure in re.findall(r"(\d+\.\d+)x", cells[column]):
+                assert cells_hold(source, figure), f"docs/usage.md quotes {figure}x, which its table does not hold"
+                quoted += 1
+    assert quoted >= 8
