@@ -1,8 +1,8 @@
 """The four outputs read back with real readers, for tests/test_survival.py and tests/survival_sweep.py.
 
 - JSON lines: ``json.loads`` per line, frames 0, 1, 2, ... without a gap, the file ending on a newline.
-- MP4: ``cv2.VideoCapture`` decodes every frame, and a container check written from ISO/IEC 14496-12 (not the
-  runtime's parser): the top-level boxes tile the file exactly, ``ftyp`` then ``moov``, every ``moof`` is
+- Video: ``cv2.VideoCapture`` decodes every frame; for MP4, M4V and MOV also a container check written from
+  ISO/IEC 14496-12: the top-level boxes tile the file exactly, ``ftyp`` then ``moov``, every ``moof`` is
   followed by its ``mdat``, and the ``trun`` sample counts add up to the frames OpenCV decoded.
 - ROS 2 bag: rosbags' ``AnyReader`` (metadata.yaml and the MCAP file), messages per topic.
 - MCAP: the mcap library's reader (``mcap.reader.make_reader``), messages per topic, and tests/mcap_spec.py's
@@ -55,8 +55,12 @@ def mp4_container(path) -> dict:
     return {"brand": data[8:12].decode(), "fragments": fragments, "samples": samples, "boxes": len(top)}
 
 
+# the major brand (ftyp) each ISO base media name gets: ISO/IEC 14496-14's isom, Apple's M4V and QuickTime's qt
+ISO_BRANDS = {".mp4": "isom", ".m4v": "M4V ", ".mov": "qt  "}
+
+
 def video_frames(path) -> int:
-    """Frames cv2.VideoCapture decodes; asserts the container check agrees."""
+    """Frames cv2.VideoCapture decodes; for an MP4, M4V or MOV name, asserts the container check agrees."""
     import cv2
 
     cap = cv2.VideoCapture(str(path))
@@ -65,8 +69,10 @@ def video_frames(path) -> int:
     while cap.read()[0]:
         n += 1
     cap.release()
-    box = mp4_container(path)
-    assert box["samples"] == n and box["brand"] == "iso5", (box, n)
+    brand = ISO_BRANDS.get(Path(path).suffix.lower())
+    if brand is not None:
+        box = mp4_container(path)
+        assert box["samples"] == n and box["brand"] == brand, (box, n)
     return n
 
 

@@ -1,6 +1,7 @@
 """Run as a script by tests/test_survival.py: one writer, a disk that fills up at many points.
 
-    python tests/survival_sweep.py KIND OUTDIR N   (KIND: json, video, bag, mcap)
+    python tests/survival_sweep.py KIND OUTDIR N   (KIND: json, video, bag, mcap; video.mkv, video.avi, ...: the
+                                                    video in the container that suffix names, video: .mp4)
 
 First a run without a limit gives the file's full size S; then for limits from a few bytes (the header
 fails) through fractions of S to S - 5 (only the closing index fails), RLIMIT_FSIZE's soft limit is set to
@@ -35,7 +36,7 @@ def open_writer(kind: str, path: Path):
     if kind == "json":
         from runtime.io.writers import JsonLinesWriter
         return JsonLinesWriter(path)
-    if kind == "video":
+    if kind.startswith("video"):
         from runtime.io.writers import AnnotatedVideoWriter
         return AnnotatedVideoWriter(path, 10.0, (160, 120))
     if kind == "bag":
@@ -48,7 +49,7 @@ def open_writer(kind: str, path: Path):
 def read_back(kind: str, path: Path) -> int:
     if kind == "json":
         return json_frames(path)
-    if kind == "video":
+    if kind.startswith("video"):
         return video_frames(path)
     if kind == "bag":
         return bag_counts(path).get("/hoe/detections", 0)
@@ -87,7 +88,7 @@ def run(kind: str, path: Path, n: int, limit: int | None) -> dict:
 
 def main() -> None:
     kind, outdir, n = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
-    suffix = {"json": ".jsonl", "video": ".mp4", "bag": "", "mcap": ".mcap"}[kind]
+    suffix = {"json": ".jsonl", "video": ".mp4", "bag": "", "mcap": ".mcap"}.get(kind, kind[len("video"):])
     full = run(kind, outdir / f"full{suffix}", n, None)
     size = sum(f.stat().st_size for f in (outdir / f"full{suffix}").rglob("*")) if kind == "bag" else \
         os.path.getsize(outdir / f"full{suffix}")

@@ -177,18 +177,19 @@ def test_cli_disk_full_one_line_naming_the_file_and_a_readable_file(writer, limi
     read = {"video": video_frames, "bag": lambda p: bag_counts(p)["/hoe/detections"],
             "mcap": lambda p: mcap_counts(p)["/hoe/annotations"]}[writer](path)
     assert read == kept > 0
-    if writer == "video":  # at most the fragment in progress (12 frames) and the frames written meanwhile lost
-        assert at - 2 * 12 <= kept <= at
+    if writer == "video":  # a frame's fragment leaves with the next frame: the frame before the failing one is lost
+        assert kept == at - 1
     else:  # bag and MCAP: every frame before the failing one
         assert kept == at
     assert json_frames(tmp_path / "o.jsonl") == at + 1  # the JSON writer comes first: it has the failing frame
 
 
-@pytest.mark.parametrize("kind", ["json", "video", "bag", "mcap"])
+@pytest.mark.parametrize("kind", ["json", "video", "video.mov", "video.mkv", "video.avi", "bag", "mcap"])
 def test_disk_full_at_any_point_leaves_a_readable_file(kind, tmp_path):
     """tests/survival_sweep.py: the limit at 10 points from the header to the closing index. Whenever the
-    writer kept a frame, the file opens with its real reader and holds exactly what the error says; bag, MCAP
-    and JSON lines keep every frame before the failing one; the video every frame of its complete fragments."""
+    writer kept a frame, the file opens with its real reader and holds exactly what the error says; bag, MCAP,
+    JSON lines and an AVI video keep every frame before the failing one; an MP4, MOV or MKV video all but the
+    last of them."""
     proc = subprocess.run([sys.executable, str(REPO / "tests" / "survival_sweep.py"), kind, str(tmp_path), "30"],
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -200,16 +201,18 @@ def test_disk_full_at_any_point_leaves_a_readable_file(kind, tmp_path):
         said = re.search(r"the (\d+) (?:frames|lines)", c["error"])
         n = int(said.group(1)) if said else 0
         if c["read"] is None:  # unreadable only when nothing could be kept
-            # the video's pump reports a failed write asynchronously: a few frames more are accepted meanwhile
-            assert n == 0 and c["ok"] <= (2 * 12 if kind == "video" else 0), c
+            # MP4, MOV, MKV: a frame's bytes leave with the next frame's (the sample's duration needs its time)
+            assert n == 0 and c["ok"] <= (1 if kind.startswith("video") else 0), c
             continue
         assert c["read"] == n, c
-        if kind == "video":
-            assert c["read"] == c["kept"] and c["read"] >= c["ok"] - 2 * 12, c
+        if kind.startswith("video"):
+            assert c["read"] == c["kept"] == c["ok"] - (kind != "video.avi"), c
         else:
             assert c["read"] == c["ok"], c
     assert any(0 < c["read"] < 30 for c in cuts if c["read"] is not None)  # some cut mid-run kept frames
-    assert any(c["read"] == 30 for c in cuts if c["read"] is not None) or kind in ("json", "video")
+    # only the closing index failed: every frame kept (MP4, MOV, MKV: the last one goes out with that ending)
+    assert any(c["read"] == 30 for c in cuts if c["read"] is not None) or kind in ("json", "video", "video.mov",
+                                                                                  "video.mkv")
 
 
 def test_sweep_and_readers_catch_an_unfinished_file(tmp_path):
@@ -240,13 +243,15 @@ def test_sweep_and_readers_catch_an_unfinished_file(tmp_path):
         mcap_counts(tmp_path / "cut.mcap")
 
 
-def test_sigkill_leaves_a_video_that_still_plays(long_input, hoe_model_tiny, tmp_path):
-    """No writer runs on SIGKILL: the fragmented MP4 still opens and holds the fragments that reached the disk
-    (measured: killed after 40 JSON lines, 36 frames in 3 complete fragments)."""
+@pytest.mark.parametrize("suffix", [".mp4", ".mkv", ".avi"])
+def test_sigkill_leaves_a_video_that_still_plays(suffix, long_input, hoe_model_tiny, tmp_path):
+    """No writer runs on SIGKILL: the video still opens and holds every frame that reached the disk: each frame's
+    bytes are handed to the OS as it is written (AVI), or with the next frame (MP4's fragment, MKV's cluster),
+    and the JSON line of a frame is written just before its video frame."""
     video, boxes, _ = long_input
-    out, mp4 = tmp_path / "o.jsonl", tmp_path / "o.mp4"
+    out, path = tmp_path / "o.jsonl", tmp_path / f"o{suffix}"
     proc = subprocess.Popen(CLI + ["--video", str(video), "--boxes", str(boxes), "--model", str(hoe_model_tiny),
-                                   "--quiet", "--output-json", str(out), "--output-video", str(mp4)],
+                                   "--quiet", "--output-json", str(out), "--output-video", str(path)],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 90
@@ -261,9 +266,5 @@ def test_sigkill_leaves_a_video_that_still_plays(long_input, hoe_model_tiny, tmp
         if proc.poll() is None:
             proc.kill()
     written = len(out.read_text().splitlines())
-    cap = cv2.VideoCapture(str(mp4))
-    assert cap.isOpened()
-    n = 0
-    while cap.read()[0]:
-        n += 1
-    assert 12 <= n <= written and n >= written - 3 * 12, (n, written)
+    n = video_frames(path)  # OpenCV decodes them; the MP4's boxes tile the file
+    assert written - 2 <= n <= written, (n, written)

@@ -1,8 +1,8 @@
 """The stream's outputs: JSON lines and an annotated video, each a ``runtime.types.ResultWriter``.
 
 Both write as they go and flush what they write, so an interrupted run (Ctrl-C, a broken stream, a crash)
-leaves files whose every finished frame is complete: every JSON line is whole, the video a fragmented MP4
-that is readable however it was cut (runtime/io/fmp4.py).
+leaves files whose every finished frame is complete: every JSON line is whole, the video (PyAV) holds every
+frame that reached the disk, cut back to the last whole frame after a failed write.
 ``check_output_path`` checks a path before any processing, so a run never fails after its first frame
 because of an output that could have been checked up front.
 """
@@ -13,6 +13,7 @@ import os
 import sys
 import time
 from collections import deque
+from fractions import Fraction
 from pathlib import Path
 from typing import IO
 
@@ -21,7 +22,6 @@ import numpy as np
 
 from runtime.errors import HoeError
 from runtime.io.draw import draw_frame
-from runtime.io.fmp4 import FragmentedMp4Pump
 from runtime.types import Frame, FrameResult
 
 
@@ -128,44 +128,110 @@ class JsonLinesWriter:
         self.close()
 
 
+class _CheckedFile:
+    """The video file as PyAV sees it (it calls ``write``, ``seek``, ``tell``): Python's own unbuffered writes,
+    each retried until every byte is down, so a refused write (a full disk, a file-size limit) is an OSError
+    here whatever FFmpeg then does with it (it returns no error from its trailer), kept in ``error``."""
+
+    def __init__(self, path: Path):
+        self._f = open(path, "wb", buffering=0)  # noqa: SIM115 (closed by close())
+        self.error: OSError | None = None
+        self.end = 0  # the end of the furthest byte written
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[self._f.write(view):]
+        except OSError as e:
+            self.error = self.error or e
+            raise
+        self.end = max(self.end, self._f.tell())
+        return len(data)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def cut(self, size: int) -> None:
+        try:
+            self._f.truncate(size)
+        except OSError:
+            pass  # the file cannot be changed either: what is there is what the OS kept
+
+    def close(self) -> None:
+        self._f.close()
+
+
 class AnnotatedVideoWriter:
-    """An mp4v video of the annotated frames (runtime/io/draw.py), with the writer's own frame rate over the last
-    second in the header. Frames of another size are resized to the first one (cv2.VideoWriter silently drops
-    frames whose size differs).
+    """The annotated frames (runtime/io/draw.py) as an MPEG-4 Part 2 video (mp4v), with the writer's own frame
+    rate over the last second in the header; the container is the one the name asks for (``CONTAINERS``).
+    Frames of another size are resized to the first one.
 
-    The file is a fragmented MP4 written through runtime/io/fmp4.py: one fragment per GOP (``GOP`` frames:
-    OpenCV fixes the mp4v encoder's GOP at 12 and ignores a requested key interval), each readable once on
-    disk, so a run cut short by anything (a full disk, SIGKILL) leaves a playable file. A failed write is a
-    HoeError on the next frame naming the file, the cause and the frames kept (those of the complete
-    fragments; the file is cut back to them)."""
+    PyAV (FFmpeg's libavformat and libavcodec) encodes and muxes into ``_CheckedFile``. Every frame reaches the
+    disk as it is written:
+    an MP4, M4V or MOV file is *fragmented* (``movflags=frag_every_frame+empty_moov``: ``ftyp``, a ``moov``
+    without samples, then a ``moof`` + ``mdat`` per frame, an ``mfra`` index at the end), a Matroska file starts
+    a cluster per frame (``cluster_time_limit=0``), and ``flush_packets=1`` hands each packet's bytes to the OS
+    before ``mux`` returns, so a run cut short (a full disk, SIGKILL) leaves a file holding every frame on disk.
+    After a failed write (seen in ``_CheckedFile``) the writer cuts the file back to its size after the last
+    good ``mux`` (``_good_bytes``), a whole number of frames, and raises a HoeError naming the file, the cause
+    and the frames kept. Which endings each container survives: docs/runtime.md."""
 
-    FOURCC = "mp4v"
-    SUFFIXES = (".mp4", ".m4v", ".mov")
-    GOP = 12  # frames per fragment: at most this many finished frames are lost when the disk fills
+    CODEC = "mpeg4"  # MPEG-4 Part 2 (FourCC mp4v), what OpenCV's writer wrote; every container below takes it
+    # name suffix -> FFmpeg muxer, and the muxer options that put every frame on disk as it is written
+    _FRAGMENTED = {"movflags": "frag_every_frame+empty_moov"}
+    CONTAINERS = {".mp4": ("mp4", _FRAGMENTED), ".m4v": ("ipod", _FRAGMENTED), ".mov": ("mov", _FRAGMENTED),
+                  ".mkv": ("matroska", {"cluster_time_limit": "0"}), ".avi": ("avi", {})}
+    # AVI writes a frame's chunk when the frame is muxed; the others write it with the next frame (a fragment's or
+    # a cluster's duration needs the next time stamp): their file holds one frame less than was muxed
+    _HOLDS_LAST = {"avi"}
+    GOP = 12  # frames from one key frame to the next (OpenCV's choice)
     stage = "draw"  # drawing and encoding
 
     def __init__(self, path: str | Path, fps: float, size_wh: tuple[int, int], untrained: bool = False):
         self.path = check_output_path(path, "video output")
+        try:
+            import av  # here, not at the top: only a run that writes a video loads FFmpeg's libraries (70 ms)
+        except ImportError:
+            raise HoeError(f"cannot write video output {self.path}: PyAV is not installed (pip install av, or "
+                           "reinstall this package: it is a dependency)") from None
         self.size = (int(size_wh[0]), int(size_wh[1]))
         self.untrained = untrained
         if self.size[0] <= 0 or self.size[1] <= 0:
             raise HoeError(f"cannot write video output {self.path}: the source reports no frame size")
-        if self.path.suffix.lower() not in self.SUFFIXES:
-            raise HoeError(f"cannot open {self.path} for writing an {self.FOURCC} video: name it .mp4, .m4v or .mov "
-                           "(it is written as a fragmented MP4)")
-        fps = float(fps) if fps and fps > 0 else 10.0
+        if self.path.suffix.lower() not in self.CONTAINERS:
+            raise HoeError(f"cannot write video output {self.path}: name it {', '.join(self.CONTAINERS)} "
+                           "(the container follows the name)")
+        self._muxer, options = self.CONTAINERS[self.path.suffix.lower()]
+        rate = Fraction(float(fps) if fps and fps > 0 else 10.0).limit_denominator(1001)
+        self._errors = (OSError, av.FFmpegError)  # a refused write comes back as either, after FFmpeg's trailer
         try:
-            self._pump = FragmentedMp4Pump(self.path)
+            self._file = _CheckedFile(self.path)
         except OSError as e:
             raise HoeError(f"cannot write video output {self.path}: {e.strerror}") from None
-        self._w = cv2.VideoWriter(self._pump.fifo_path, cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*self.FOURCC), fps,
-                                  self.size)
-        if not self._w.isOpened():
-            self._pump.finish()
-            raise HoeError(f"cannot open {self.path} for writing an {self.FOURCC} video (OpenCV's FFmpeg backend "
-                           "could not start the encoder)")
-        self._pump.opened()
-        self.frames = 0
+        try:
+            # buffer_size: a frame's bytes leave in one write (a kill lands between frames, not inside one)
+            self._out = av.open(self._file, "w", format=self._muxer, options={**options, "flush_packets": "1"},
+                                buffer_size=1 << 20)
+            s = self._stream = self._out.add_stream(self.CODEC, rate=rate)
+            s.width, s.height, s.pix_fmt = (*self.size, "yuv420p")
+            # OpenCV's writer's settings (videoio's FFmpeg backend): a bit rate of 1.5 bits per pixel and frame
+            # as a ceiling and a quantiser of at least 3, which on these frames sets the quality and the size
+            s.codec_context.gop_size = self.GOP
+            s.codec_context.bit_rate = int(min(1.5 * float(rate) * self.size[0] * self.size[1], 2**31 - 1))
+            s.codec_context.qmin = 3
+        except self._errors as e:
+            self._file.close()
+            raise HoeError(f"cannot write video output {self.path}: FFmpeg refused the {self._muxer} muxer or "
+                           f"the {self.CODEC} encoder ({e})") from None
+        self._av_frame = av.VideoFrame
+        self.frames = 0  # frames given to the encoder
+        self.frames_kept = 0  # frames whose bytes are in the file
+        self._packets = 0
+        self._good_bytes = 0  # the file's end after the last mux that wrote: the point a failed write cuts back to
         self.failed = False
         self._closed = False
         self._times: deque = deque()
@@ -182,38 +248,57 @@ class AnnotatedVideoWriter:
         self.write_image(draw_frame(frame.image, result, fps=self._fps(), untrained=self.untrained), result.frame)
 
     def write_image(self, image_bgr: np.ndarray, index: int | None = None) -> None:
-        self._check(self.frames if index is None else index)
+        if self.failed:
+            return
         if (image_bgr.shape[1], image_bgr.shape[0]) != self.size:
             image_bgr = cv2.resize(image_bgr, self.size, interpolation=cv2.INTER_AREA)
-        self._w.write(image_bgr)
+        picture = self._av_frame.from_ndarray(np.ascontiguousarray(image_bgr), format="bgr24")
+        picture.pts = self.frames
+        try:
+            self._mux(self._stream.encode(picture))
+        except self._errors as e:
+            self._fail(self._file.error or e, f"at frame {self.frames if index is None else index}")
         self.frames += 1
 
-    def _check(self, index: int) -> None:
-        """Raise once the pump has seen a failed write (it is asynchronous: the frame named is the first one
-        the writer was given after the failure)."""
-        e = self._pump.error
-        if e is not None and not self.failed:
-            self.failed = True
-            raise HoeError(f"cannot write video output {self.path} at frame {index}: {e.strerror}; the video "
-                           f"holds the {self._pump.frames_kept} frames of its complete fragments")
+    def _mux(self, packets) -> None:
+        for packet in packets:
+            self._out.mux(packet)
+            if self._file.error is not None:
+                raise self._file.error
+            self._packets += 1
+            size = self._file.end
+            if size != self._good_bytes:  # the muxer wrote: every frame before this packet (AVI: and it) is on disk
+                self._good_bytes = size
+                self.frames_kept = self._packets - (self._muxer not in self._HOLDS_LAST)
 
-    @property
-    def frames_kept(self) -> int:
-        """Frames of the complete fragments in the file (all frames once ``close()`` succeeded)."""
-        return self._pump.frames_kept
+    def _fail(self, e: Exception, where: str) -> None:
+        """After a failed write: close the file, cut it back to the last good write, raise one line."""
+        self.failed = self._closed = True
+        try:
+            self._out.close()
+        except self._errors:
+            pass  # FFmpeg writes nothing more once a write failed; what is there is cut back below
+        self._file.cut(self._good_bytes)
+        self._file.close()
+        verb = "write" if where else "finish"
+        cause = getattr(e, "strerror", None) or e
+        raise HoeError(f"cannot {verb} video output {self.path}{where and ' ' + where}: {cause}; "
+                       f"the video holds the {self.frames_kept} frames that reached the disk") from None
 
     def close(self) -> None:
-        """Finish the video (the last fragment and the fragment index); safe to call twice."""
+        """Finish the video (the last frame and the container's index); safe to call twice."""
         if self._closed:
             return
+        try:
+            self._mux(self._stream.encode(None))  # the encoder's last packets (none for mpeg4: no B-frames)
+            self._out.close()
+            if self._file.error is not None:
+                raise self._file.error
+            self._file.close()
+        except self._errors as e:
+            self._fail(self._file.error or e, "")
         self._closed = True
-        self._w.release()
-        self._pump.finish()
-        e = self._pump.error
-        if e is not None and not self.failed:
-            self.failed = True
-            raise HoeError(f"cannot finish video output {self.path}: {e.strerror}; the video holds the "
-                           f"{self._pump.frames_kept} frames of its complete fragments")
+        self.frames_kept = self._packets
 
     def __enter__(self):
         return self

@@ -287,25 +287,39 @@ def test_output_path_checks(tmp_path, small_video):
     assert check_output_path(tmp_path / "fine.jsonl", "JSON output") == tmp_path / "fine.jsonl"
 
 
-def test_annotated_video_writer_roundtrip_and_resize(tmp_path):
-    path = tmp_path / "ann.mp4"
+@pytest.mark.parametrize("name, container", [("ann.mp4", b"ftypisom"), ("ann.m4v", b"ftypM4V "),
+                                             ("ann.MOV", b"ftypqt  "), ("ann.mkv", b"\x1a\x45\xdf\xa3"),
+                                             ("ann.avi", b"RIFF")])
+def test_annotated_video_writer_roundtrip_and_resize(name, container, tmp_path):
+    """Each name gets its container (the file's first bytes: the ISO ftyp box and its major brand, Matroska's
+    EBML magic, RIFF) and every frame, the odd-sized one resized, not dropped; OpenCV decodes them all, in
+    order (frame i is a flat grey of 40 i; mp4v is lossy: a tolerance)."""
+    import av
+
+    path = tmp_path / name
     w = AnnotatedVideoWriter(path, 10.0, (320, 240))
     for i in range(5):
-        w.write_image(small_video_frame(i))
-    w.write_image(np.zeros((100, 100, 3), np.uint8))  # another size: resized, not silently dropped
+        w.write_image(np.full((240, 320, 3), 40 * i, np.uint8))
+    w.write_image(np.full((100, 100, 3), 220, np.uint8))  # another size: resized, not silently dropped
     w.close()
+    assert w.frames_kept == 6
     cap = cv2.VideoCapture(str(path))
-    n = 0
-    while cap.read()[0]:
-        n += 1
-    assert n == 6 and cap.get(cv2.CAP_PROP_FRAME_WIDTH) == 320
+    means = []
+    while (got := cap.read())[0]:
+        means.append(got[1].mean())
+    assert means == pytest.approx([0, 40, 80, 120, 160, 220], abs=8) and cap.get(cv2.CAP_PROP_FRAME_WIDTH) == 320
+    head = path.read_bytes()[:12]
+    assert container in (head[4:12], head[:4])
+    with av.open(str(path)) as c:  # FFmpeg's demuxer: MPEG-4 Part 2
+        assert c.streams.video[0].codec_context.name == "mpeg4"
 
 
 def test_annotated_video_writer_errors(tmp_path):
     with pytest.raises(HoeError, match="does not exist"):
         AnnotatedVideoWriter(tmp_path / "no" / "a.mp4", 10, (320, 240))
-    with pytest.raises(HoeError, match="cannot open .* for writing"):
-        AnnotatedVideoWriter(tmp_path / "a.unknownext", 10, (320, 240))
+    with pytest.raises(HoeError, match=r"cannot write video output .*a\.webm: name it \.mp4, \.m4v, \.mov, \.mkv"):
+        AnnotatedVideoWriter(tmp_path / "a.webm", 10, (320, 240))
+    assert not (tmp_path / "a.webm").exists()
 
 
 # ------------------------------------------------------------------------------------------ drawing
