@@ -8,7 +8,7 @@ Steps:
    dynamic int8 (``--int8``), static QDQ int8 (``--int8-static``; calibrated without a video, as a user who
    gives none gets, and calibrated on crops of ``--video``) and fp16 (``--fp16``, for GPU providers); the
    files are kept under ``--work``/<checkpoint sha256 prefix>/ and reused;
-2. run each runtime variant (a file on a device of ``runtime.hoe.session.make_session``: onnxruntime CPU,
+2. run each runtime variant (a file on a device of ``runtime.engine.session.make_session``: onnxruntime CPU,
    OpenVINO f32 / bf16) over the labelled crops of ``--data`` (ground-truth boxes, full-body protocol) and
    over person crops of ``--video`` at ``--boxes``; the video's crops for calibration come from its first
    ``--split`` part and those for evaluation from the rest, so no crop is calibrated on and judged;
@@ -34,17 +34,17 @@ from pathlib import Path
 from runtime.errors import CommandParser, HoeError, guarded_main
 
 # The speed order of the CPU variants is measured per ISA class, not fixed: ``fastest_first`` reads
-# runtime.hoe.auto's table (AMX and AVX2 hosts measured, bench/README.md "Latency"; the other classes in their
+# runtime.engine.auto's table (AMX and AVX2 hosts measured, bench/README.md "Latency"; the other classes in their
 # expected order, docs/cpu_paths.md), the same one ``--device auto`` falls back on without a probe.
 FILE_KIND = {"fp32": "fp32", "int8": "int8", "qdq": "qdq", "qdq_video": "qdq", "fp16": "fp16"}  # file -> kind
 
 
 def fastest_first(isa_class: str | None = None, variants=None) -> tuple[str, ...]:
     """Variant keys fastest first on this CPU's class (or ``isa_class``): each variant's (file kind, device)
-    at its place in ``runtime.hoe.auto.table_order``; variants the table does not place are left out, and so
+    at its place in ``runtime.engine.auto.table_order``; variants the table does not place are left out, and so
     are the video-calibrated static files (a user without a video gets the other)."""
-    from runtime.hoe.auto import table_order
-    from runtime.hoe.isa import host_cpu
+    from runtime.engine.auto import table_order
+    from runtime.engine.isa import host_cpu
 
     order = table_order(isa_class or host_cpu().isa_class)
     ranked = [(order.index((FILE_KIND[v.file], v.device)), i, v.key) for i, v in enumerate(variants or VARIANTS)
@@ -57,7 +57,7 @@ class Variant:
     key: str
     label: str
     file: str  # a key of the files dict (fp32, int8, qdq, qdq_video, fp16, or an ablation file)
-    device: str  # runtime.hoe.session.make_session device
+    device: str  # runtime.engine.session.make_session device
 
 
 VARIANTS = (
@@ -310,7 +310,7 @@ def run(args) -> dict:
         variants += [Variant(f"abl_{a.key}", f"ablation: {a.change}", a.key, "cpu") for a in ABLATIONS]
     outs = run_variants(variants, files, sets, devices | {"cpu"})
     rows = evaluate(variants, outs, sets, Tolerance())
-    from runtime.hoe.isa import host_cpu
+    from runtime.engine.isa import host_cpu
 
     cpu = host_cpu()
     best = recommended(rows, cpu.isa_class)

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.contract import NUM_JOINTS
 from runtime.errors import HoeError
-from runtime.hoe.contract import NUM_JOINTS
 from runtime.hoe.crop import center_scale_from_xywh, lower_body_center_scale
 
 NUM_BODY_KEYPOINTS = 17

@@ -11,8 +11,8 @@ import torch
 from torch import nn
 
 from export.model import Attention, PartHOE, part_hoe
+from runtime.contract import CONFIDENCE, HEATMAPS, INPUT_HW, ORIENTATION
 from runtime.errors import CommandParser, guarded_main
-from runtime.hoe.contract import CONFIDENCE, HEATMAPS, INPUT_HW, ORIENTATION
 
 BRANCHES = ("backbone", ORIENTATION, CONFIDENCE, HEATMAPS)  # one per ONNX output, plus the shared backbone
 

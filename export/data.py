@@ -39,8 +39,8 @@ from torch.utils.data import Dataset
 
 from export.annotations import Sample, sample_center_scale
 from export.losses import orientation_label
+from runtime.contract import BIN_WIDTH_DEG, HEATMAP_HW, INPUT_HW, LABEL_ROUNDINGS, NUM_BINS, NUM_JOINTS
 from runtime.errors import HoeError
-from runtime.hoe.contract import BIN_WIDTH_DEG, HEATMAP_HW, INPUT_HW, LABEL_ROUNDINGS, NUM_BINS, NUM_JOINTS
 from runtime.hoe.crop import Normalizer, center_scale_from_xywh, lower_body_center_scale, warp_crops
 from runtime.io.sources import read_image
 

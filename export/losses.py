@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from runtime.hoe.contract import NUM_BINS
+from runtime.contract import NUM_BINS
 
 HOE_SIGMA = 4.0  # bins (20 degrees)
 CONF_CLAMP = 1e-12

@@ -8,7 +8,7 @@
   calibrated on real-looking person crops, for MatMul/Gemm and the convolutions, in QDQ format by default.
   The attention products (Q.K^T and softmax.V, MatMuls of two activations) stay fp32 by default: quantizing
   the softmax output costs accuracy and, on OpenVINO, speed. This is the file for the OpenVINO backend
-  (runtime/hoe/openvino.py), which runs QDQ int8 on the CPU's AMX/VNNI units; onnxruntime's CPU provider
+  (runtime/engine/openvino.py), which runs QDQ int8 on the CPU's AMX/VNNI units; onnxruntime's CPU provider
   runs it slower than the dynamic file (bench/latency_report.md).
 - fp16: all weights and activations in float16 with float32 graph inputs/outputs; for GPU providers (no gain
   on the CPU provider).
@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 import onnx
 
+from runtime.contract import BIN_WIDTH_DEG, CONFIDENCE, INPUT_NAME, ORIENTATION
 from runtime.errors import CommandParser, HoeError, guarded_main
-from runtime.hoe.contract import BIN_WIDTH_DEG, CONFIDENCE, INPUT_NAME, ORIENTATION
 
 log = logging.getLogger(__name__)
 
@@ -359,7 +359,7 @@ def _main(argv) -> int:
 
 def file_drift(fp32_path: str | Path, variant_path: str | Path, crops: np.ndarray) -> dict[str, float]:
     """``drift`` of a variant file against its fp32 file on the same crops, both run by onnxruntime (CPU)."""
-    from runtime.hoe.session import make_session
+    from runtime.engine.session import make_session
 
     ref, var = (make_session(path).run([ORIENTATION, CONFIDENCE], {INPUT_NAME: crops})
                 for path in (fp32_path, variant_path))

@@ -6,7 +6,7 @@
                              [--check-data LABELLED_DIR [--check-device cpu|openvino]]
     python -m export.to_onnx --random-init --output untrained.onnx          # tests and benchmarks only
 
-The graph is the ONNX contract of runtime/hoe/contract.py (names, shapes and metadata; in words:
+The graph is the ONNX contract of runtime/contract.py (names, shapes and metadata; in words:
 docs/onnx_contract.md): ``images`` float32 [N,3,256,192] (dynamic N) in, ``orientation`` [N,72] (softmax)
 and ``confidence`` [N,1] out; with ``--keypoints`` also ``heatmaps`` [N,23,64,48]. Without ``--keypoints``
 the heatmap branch is not in the graph at all (a fifth of the compute). After export the file is run with
@@ -39,8 +39,8 @@ from torch import nn
 
 from export.checkpoint import build_from_checkpoint
 from export.model import CONFIGS, PartHOE, part_hoe
+from runtime.contract import INPUT_HW, INPUT_NAME, LABEL_ROUNDINGS, RANDOM_INIT, build_meta, output_names
 from runtime.errors import EXIT_CHECK_FAILED, CommandParser, HoeError, guarded_main
-from runtime.hoe.contract import INPUT_HW, INPUT_NAME, LABEL_ROUNDINGS, RANDOM_INIT, build_meta, output_names
 
 EXPORTER = "parthoe-edge export.to_onnx 0.1.0"
 PARITY_TOL = 1e-4
@@ -75,7 +75,7 @@ def checkpoint_label_rounding(path: Path) -> str:
 
 def metadata(weights: str, outputs: list[str], config: str, precision: str = "fp32",
              label_rounding: str = "round") -> dict[str, str]:
-    """The contract's metadata map (runtime.hoe.contract.build_meta), signed by this exporter."""
+    """The contract's metadata map (runtime.contract.build_meta), signed by this exporter."""
     return build_meta(weights, outputs, config, precision=precision, label_rounding=label_rounding,
                       exporter=EXPORTER)
 
@@ -116,7 +116,7 @@ def torch_outputs(model: PartHOE, x: np.ndarray, keypoints: bool) -> list[np.nda
 
 
 def ort_outputs(path: Path, x: np.ndarray, names: list[str]) -> list[np.ndarray]:
-    from runtime.hoe.session import make_session
+    from runtime.engine.session import make_session
 
     return make_session(path).run(names, {INPUT_NAME: x})
 
@@ -226,8 +226,8 @@ class FidelityCheck:
     def judge(self, variant: Path, devices: tuple[str, ...] | None = None) -> list[str]:
         """One line per engine; each verdict is recorded in the file's metadata (export.fidelity)."""
         from export.fidelity import Tolerance, compare, judged_device, record_verdict, run_outputs, verdict_line
+        from runtime.engine.isa import host_cpu
         from runtime.hoe.estimator import HoeEstimator
-        from runtime.hoe.isa import host_cpu
 
         lines = []
         for device in devices or self.devices:
@@ -356,7 +356,7 @@ def run(args: argparse.Namespace) -> int:
         if check:  # a GPU file: judged on onnxruntime, which runs fp16 on any CPU
             print("\n".join(check.judge(h, devices=("cpu",))))
     if check and "openvino" in check.devices:
-        from runtime.hoe.isa import host_cpu
+        from runtime.engine.isa import host_cpu
         if host_cpu().bf16:  # the fp32 file in bf16 is a variant too; without native bf16 it runs f32 (reference)
             print("\n".join(check.judge(args.output, devices=("openvino",))))
     if check and check.failed:

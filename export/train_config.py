@@ -15,8 +15,8 @@ from dataclasses import MISSING, dataclass, field, fields
 from export.data import CROP_POLICIES
 from export.losses import HOE_LOSSES
 from export.model import CONFIGS
+from runtime.contract import LABEL_ROUNDINGS
 from runtime.errors import CommandParser, HoeError
-from runtime.hoe.contract import LABEL_ROUNDINGS
 
 VAL_PROTOCOLS = ("full", "reference", "lower-body")
 

@@ -22,6 +22,7 @@ import math
 import os
 import sys
 
+from runtime.engine.session import DEVICES
 from runtime.errors import (
     EXIT_ERROR,
     EXIT_INTERRUPTED,
@@ -32,7 +33,6 @@ from runtime.errors import (
     UsageError,
     sigterm_as_interrupt,
 )
-from runtime.hoe.session import DEVICES
 from runtime.hoe.temporal_filters import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL, TEMPORAL_FILTERS
 
 MAX_IMAGE_PIXELS = 1 << 27  # 134 megapixels: larger images (or headers claiming them) are refused by OpenCV

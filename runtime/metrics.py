@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.hoe.contract import BIN_WIDTH_DEG
+from runtime.contract import BIN_WIDTH_DEG
 
 ACC_THRESHOLDS_DEG = (5.0, 15.0, 22.5, 30.0, 45.0)
 RELIABLE_TOL_DEG = 20.0  # the paper: "samples with an orientation error bigger than 20 deg are unreliable"

@@ -7,7 +7,7 @@
 Each stage comes in through a small interface, never by its type: the person source is any
 ``runtime.types.PersonSource`` (a detector from ``runtime.detect.yolox.load_detector``, ``ExternalBoxes``, a
 robot's own perception) or the path of a detector file; the HOE model is a ``HoeEstimator`` (on any
-``runtime.hoe.session.Session``) or the path of a Part-HOE file.
+``runtime.engine.session.Session``) or the path of a Part-HOE file.
 
 Per frame:
 1. detect: the person source on every ``detect_every``-th frame; on the frames in between the tracker
@@ -39,7 +39,7 @@ estimate was made but its confidence is under ``min_confidence``), ``invalid_est
 crop but its output was NaN or infinite: treated as no estimate, the track and its filter go on).
 
 The detector and HOE sessions share one onnxruntime thread pool when the Pipeline builds them
-(``shared_pool``; why and its caveat: runtime/hoe/session.py). ``timer`` holds the mean time per stage. Apart
+(``shared_pool``; why and its caveat: runtime/engine/session.py). ``timer`` holds the mean time per stage. Apart
 from that pool there is no global state: two Pipelines are two independent streams.
 """
 from __future__ import annotations
@@ -109,7 +109,7 @@ class PipelineConfig:
     kalman_meas_std_deg: float = 10.0  # heading measurement noise at confidence 1 (grows as 1/conf)
     kalman_accel_std_deg: float = 200.0  # white angular acceleration (deg/s^2): how fast a person may turn
     kalman_gate_chi2: float | None = None  # e.g. 3.84: damp single-frame flips; None: off ("kalman": 6.63)
-    shared_pool: bool = True  # detector + HOE on onnxruntime's process-wide thread pool (runtime/hoe/session.py)
+    shared_pool: bool = True  # detector + HOE on onnxruntime's process-wide thread pool (runtime/engine/session.py)
     threads: int | None = None  # threads per engine (None: one per core); fewer helps on a CPU shared with others
     max_batch: int = 8  # most crops per HOE model call: memory stays bounded in a crowd; warm-up runs sizes 1..this
     detect_ahead: bool = False  # run_stream reads and detects frame t+1 in a worker thread during frame t's HOE

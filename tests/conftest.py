@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-# hoe-infer's default engine is --device auto (a timed probe, runtime/hoe/auto.py): the suite pins onnxruntime so
-# every test sees one engine whatever the machine; tests/hoe/test_device_auto.py tests auto itself. Probe times
+# hoe-infer's default engine is --device auto (a timed probe, runtime/engine/auto.py): the suite pins onnxruntime so
+# every test sees one engine whatever the machine; tests/engine/test_device_auto.py tests auto itself. Probe times
 # never go to the user's cache.
 os.environ.setdefault("PARTHOE_DEVICE", "cpu")
 os.environ.setdefault("PARTHOE_CACHE_DIR", tempfile.mkdtemp(prefix="parthoe-test-cache-"))

@@ -289,7 +289,7 @@ def test_quick_retrain_path_trains_and_exports(tmp_path):
     assert reused == made
     import onnxruntime as ort
 
-    from runtime.hoe.session import session_options  # this process may hold onnxruntime's global pool already
+    from runtime.engine.session import session_options  # this process may hold onnxruntime's global pool already
 
     sess = ort.InferenceSession(path, session_options(), providers=["CPUExecutionProvider"])
     assert [o.name for o in sess.get_outputs()] == ["orientation", "confidence"]

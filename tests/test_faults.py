@@ -176,7 +176,7 @@ def test_corrupt_middle_frames_never_hang(tmp_path, hoe_model_tiny):
 def nan_model(path):
     """A Part-HOE-contract model that yields NaN for crops whose normalised mean is negative (dark crops):
     m = mean(images); confidence = sigmoid(sqrt(m)); orientation = softmax(sqrt(m) * ramp)."""
-    from runtime.hoe.contract import build_meta
+    from runtime.contract import build_meta
 
     ramp = helper.make_tensor("ramp", TensorProto.FLOAT, [1, 72], np.linspace(0, 3, 72).astype(np.float32))
     nodes = [helper.make_node("ReduceMean", ["images"], ["m"], axes=[1, 2, 3], keepdims=0),

@@ -1,7 +1,7 @@
 """The paper's confidence gate (best of the last 5 estimates, none under ``min_confidence``) through the whole
 ``Pipeline`` and through ``hoe-infer --min-confidence``, not only on the class (tests/hoe/test_temporal.py).
 
-- Pipeline: a HOE Session (the Session protocol of runtime/hoe/session.py) that answers a scripted
+- Pipeline: a HOE Session (the Session protocol of runtime/engine/session.py) that answers a scripted
   (bin, confidence) per call; the expected ``gated_deg`` of every frame is worked out by hand below.
 - CLI: an ONNX model whose confidence and angle grow with the crop's brightness; the first estimated frame
   is dark (confidence under --min-confidence): it is flagged and its angle never appears as ``gated_deg``.
@@ -67,7 +67,7 @@ class OnePerson:
 
 
 def test_best_of_5_gate_through_the_pipeline_by_hand(hoe_model_tiny):
-    from runtime.hoe.session import make_session
+    from runtime.engine.session import make_session
 
     session = ScriptedSession(make_session(hoe_model_tiny), SCRIPT)
     est = HoeEstimator(hoe_model_tiny, session=session, warn_untrained=False)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from runtime.detect.boxes import ExternalBoxes
+from runtime.engine.session import Session, make_session
 from runtime.errors import HoeError
 from runtime.hoe.crop import crop_batch, cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
@@ -27,7 +28,6 @@ from runtime.hoe.schedule import (
     choose_round_robin,
     parse_schedule,
 )
-from runtime.hoe.session import Session, make_session
 from runtime.pipeline import Pipeline, PipelineConfig, StageTimer
 from runtime.types import Frame, PersonSource
 

@@ -13,9 +13,9 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from runtime.contract import build_meta, parse_meta
 from runtime.detect.boxes import ExternalBoxes
 from runtime.errors import HoeError
-from runtime.hoe.contract import build_meta, parse_meta
 from runtime.hoe.crop import crop_batch
 from runtime.hoe.estimator import decode_orientation
 from runtime.hoe.temporal import AngleKalman, ConfidenceGate, TrackSmoother

@@ -76,7 +76,7 @@ def robot():
 
 
 def run(model, walk_cue):
-    from runtime.hoe.session import make_session
+    from runtime.engine.session import make_session
 
     current = [0]
     est = HoeEstimator(model, session=FlipSession(make_session(model), current), warn_untrained=False)

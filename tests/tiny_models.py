@@ -7,7 +7,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper
 
-from runtime.hoe.contract import build_meta
+from runtime.contract import build_meta
 
 
 def brightness_model(path):
@@ -40,7 +40,7 @@ def brightness_model(path):
 
 
 class AnsweringSession:
-    """A HOE Session (runtime/hoe/session.py's protocol) wrapping a real one: the file's inputs, outputs and
+    """A HOE Session (runtime/engine/session.py's protocol) wrapping a real one: the file's inputs, outputs and
     metadata, but ``run`` answers ``answer(n)`` -> (probs (n, bins), confidence (n,)) for a call of n crops.
     Subclasses script the answer (tests/test_gate_pipeline.py, tests/test_walk_cue_pipeline.py)."""
 

@@ -31,8 +31,8 @@ from bench.latency.pipeline_runs import (
 from bench.latency.report import markdown, print_table, target_checks
 from bench.latency.timing import bench_detector, bench_hoe, reference_key
 from bench.latency.variants import available_variants, build_models
+from runtime.engine.openvino import openvino_available
 from runtime.errors import CommandParser
-from runtime.hoe.openvino import openvino_available
 
 SCHEMA = "parthoe-edge bench.latency 1"
 PERSON_COUNTS = (1, 3)  # persons per frame in the pipeline runs

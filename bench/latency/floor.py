@@ -79,7 +79,7 @@ def model_flops(config: str) -> dict:
 
     from export.complexity import count_macs
     from export.model import Attention, part_hoe
-    from runtime.hoe.contract import HEATMAPS, INPUT_HW
+    from runtime.contract import HEATMAPS, INPUT_HW
 
     model = part_hoe(config).eval()
     macs = count_macs(model)
@@ -177,7 +177,7 @@ def gemm_runners(folder, size: int, have_openvino: bool, log=print) -> dict:
     """{probe name: callable(ignored) -> None} for every probe this machine can run (module docstring). The
     callables ignore their argument, so they can be timed in the same interleaved rounds as the HOE runners."""
     from bench.latency.machine import cpu_count
-    from runtime.hoe.session import make_session, session_options
+    from runtime.engine.session import make_session, session_options
 
     files = gemm_files(folder, size)
     rng = np.random.default_rng(1)

@@ -35,7 +35,7 @@ from runtime.types import Detections, Frame
 
 STAGES = ("decode", *PIPELINE_STAGES, JsonLinesWriter.stage)  # stream loop: decode, pipeline stages, writer
 STANDIN_SCORE_THR = 0.1  # the stand-in detector's floor (the pipeline's low score threshold)
-# (backend, OpenVINO precision) of a spec -> runtime.hoe.session.make_session device
+# (backend, OpenVINO precision) of a spec -> runtime.engine.session.make_session device
 DEVICES = {("onnxruntime", None): "cpu", ("openvino", "f32"): "openvino-f32", ("openvino", "bf16"): "openvino"}
 
 
@@ -282,8 +282,8 @@ def pipeline_worker(spec: dict) -> dict:
     """Inside the worker process: build the stages, warm up, run the stream loop, report (runtime only)."""
     from runtime.detect.boxes import ExternalBoxes
     from runtime.detect.yolox import YoloxDetector
+    from runtime.engine.session import make_session
     from runtime.hoe.estimator import HoeEstimator
-    from runtime.hoe.session import make_session
     from runtime.io.sources import open_source
     from runtime.pipeline import Pipeline, PipelineConfig
     from runtime.stream import run_stream

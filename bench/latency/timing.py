@@ -110,7 +110,7 @@ def kind_runners(folder) -> dict:
     onnxruntime pool of every CPU. Their networks are constants, so they time pre- and post-processing only."""
     from bench.detector_standins import standin_paths
     from runtime.detect.yolox import load_detector
-    from runtime.hoe.session import make_session, session_options
+    from runtime.engine.session import make_session, session_options
 
     runners = {}
     for kind, p in standin_paths(folder).items():
@@ -128,8 +128,8 @@ def bench_detector(paths: dict[int, object], frame: np.ndarray, rounds: int, per
     ``kinds_folder``, every detector kind's pre- and post-processing (``kind_runners``), in the same rounds.
     Entries: ``median_ms``, ``p90_ms``, ``runs``, ``load``, ``detections`` (persons found on the frame)."""
     from runtime.detect.yolox import YoloxDetector
-    from runtime.hoe.openvino import openvino_available
-    from runtime.hoe.session import make_session, session_options
+    from runtime.engine.openvino import openvino_available
+    from runtime.engine.session import make_session, session_options
 
     devices = {"ort_fp32": "cpu"}
     if openvino_available():

@@ -3,7 +3,7 @@
 A ``Variant`` is one engine (PyTorch eager, onnxruntime, OpenVINO) on one model file (fp32, dynamic or static
 int8, fp16, with or without the heatmap branch) at one precision. ``build_models`` exports the random-init
 model and makes each file the chosen variants need (export/to_onnx.py, export/quantize.py) into the cache;
-``make_runner`` opens a variant through ``runtime.hoe.session.make_session`` (the one place that picks the
+``make_runner`` opens a variant through ``runtime.engine.session.make_session`` (the one place that picks the
 engine) and returns a callable ``images -> (orientation, confidence)``.
 """
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.latency.machine import cpu_count
-from runtime.hoe.contract import CONFIDENCE, HEATMAPS, INPUT_NAME, ORIENTATION
-from runtime.hoe.session import OPENVINO_DEVICES
+from runtime.contract import CONFIDENCE, HEATMAPS, INPUT_NAME, ORIENTATION
+from runtime.engine.session import OPENVINO_DEVICES
 
 # OpenVINO inference precision -> the make_session device that runs it
 OPENVINO_DEVICE_FOR = {precision: device for device, precision in OPENVINO_DEVICES.items()}
@@ -40,7 +40,7 @@ class Variant:
 
     @property
     def session_device(self) -> str:
-        """The ``runtime.hoe.session.make_session`` device for this variant (not for torch)."""
+        """The ``runtime.engine.session.make_session`` device for this variant (not for torch)."""
         return OPENVINO_DEVICE_FOR[self.precision] if self.backend == "openvino" else self.device
 
 
@@ -90,7 +90,7 @@ def available_variants(quick: bool, names: list[str] | None) -> list[Variant]:
     machines have none)."""
     import onnxruntime as ort
 
-    from runtime.hoe.openvino import openvino_available
+    from runtime.engine.openvino import openvino_available
 
     have_ov = openvino_available()
     have_cuda = "CUDAExecutionProvider" in ort.get_available_providers()
@@ -180,7 +180,7 @@ def make_runner(v: Variant, model, files: dict[str, Path]):
                     probs, conf = model.forward_orientation(torch.from_numpy(x))
                 return probs.numpy(), conf.numpy()
         return run
-    from runtime.hoe.session import make_session, session_options
+    from runtime.engine.session import make_session, session_options
 
     so = None
     if v.backend == "onnxruntime" and v.device != "cuda":

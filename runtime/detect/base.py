@@ -22,8 +22,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from runtime.engine import Session, make_session
 from runtime.geometry import box_iou_batch
-from runtime.hoe import Session, make_session
 from runtime.types import Detections, Frame
 
 PAD_VALUE = 114  # the grey every one of these letterboxes pads with (YOLOX, ultralytics, rtmlib)

@@ -44,8 +44,8 @@ import cv2
 import numpy as np
 
 from runtime.detect.base import PAD_VALUE, PersonDetector, check_image, finish, planes_to_tensor
+from runtime.engine import Session
 from runtime.errors import HoeError, first_line
-from runtime.hoe import Session
 from runtime.types import IoInfo
 
 RTMDET_MEAN_BGR = (103.53, 116.28, 123.675)

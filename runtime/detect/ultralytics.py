@@ -52,8 +52,8 @@ import cv2
 import numpy as np
 
 from runtime.detect.base import PAD_VALUE, PersonDetector, check_image, finish, planes_to_tensor
+from runtime.engine import Session
 from runtime.errors import HoeError
-from runtime.hoe import Session
 
 MAX_DET = 300  # non_max_suppression's max_det (the predictor's default)
 PERSON = "person"

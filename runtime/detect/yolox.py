@@ -49,11 +49,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from runtime.contract import ORIENTATION, is_part_hoe
 from runtime.detect.base import PAD_VALUE, PersonDetector, check_image, finish, nms
 from runtime.detect.rtmdet import RtmdetDetector, is_mmdeploy_end2end
 from runtime.detect.ultralytics import UltralyticsDetector, is_ultralytics
+from runtime.engine import Session, make_session
 from runtime.errors import HoeError
-from runtime.hoe import ORIENTATION, Session, is_part_hoe, make_session
 from runtime.types import IoInfo
 
 __all__ = ["KNOWN_KINDS", "PersonDetector", "RtmdetDetector", "UltralyticsDetector", "YoloxDetector",

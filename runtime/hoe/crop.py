@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from runtime.hoe.contract import IMAGENET_MEAN_RGB, IMAGENET_STD_RGB, INPUT_HW
+from runtime.contract import IMAGENET_MEAN_RGB, IMAGENET_STD_RGB, INPUT_HW
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """The HOE stage: crop persons out of a frame, run a Part-HOE model on the batch, decode each row.
 
 The estimator owns its input: ``estimate_boxes(image, boxes)`` crops every box at the model's own input size
-and normalisation (both read from the file's metadata, runtime/hoe/contract.py), runs ONE model call for the
+and normalisation (both read from the file's metadata, runtime/contract.py), runs ONE model call for the
 whole batch and decodes it. The file contract (names, shapes, metadata) is docs/onnx_contract.md; the crop
 is docs/preprocessing_and_angles.md.
 
@@ -19,8 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.errors import HoeError
-from runtime.hoe.contract import (
+from runtime.contract import (
     CONFIDENCE,
     HEATMAP_HW,
     HEATMAPS,
@@ -31,8 +30,9 @@ from runtime.hoe.contract import (
     ModelMeta,
     parse_meta,
 )
+from runtime.engine import Session, make_session
+from runtime.errors import HoeError
 from runtime.hoe.crop import CropBatch, Normalizer, crop_batch
-from runtime.hoe.session import Session, make_session
 from runtime.types import Estimate
 
 log = logging.getLogger(__name__)
@@ -87,7 +87,7 @@ class HoeOutput:
 
 
 class HoeEstimator:
-    """A Part-HOE ONNX model on any ``runtime.hoe.session.Session``, configured from its own metadata."""
+    """A Part-HOE ONNX model on any ``runtime.engine.session.Session``, configured from its own metadata."""
 
     def __init__(self, model_path: str | Path, device: str = "cpu", warn_untrained: bool = True,
                  shared_pool: bool = False, session: Session | None = None, max_batch: int | None = None,

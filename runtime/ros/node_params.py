@@ -21,8 +21,9 @@ import re
 from dataclasses import dataclass
 from types import SimpleNamespace
 
+from runtime.engine import DEVICES
 from runtime.errors import HoeError
-from runtime.hoe import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL, DEVICES
+from runtime.hoe import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL
 from runtime.track import RECOVERY_ON
 
 # name: (default, description). The type is the default's (bool, int, float, str, list of float).

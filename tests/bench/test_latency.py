@@ -86,7 +86,7 @@ def test_quick_json_floor_and_ratios(quick_run):
     assert floor["model"]["by_kind"] == by_hand
     assert floor["model"]["flop_per_crop"] == sum(by_hand.values())
     probes = {"torch_fp32", "ort_fp32", "ort_int8"}
-    from runtime.hoe.openvino import openvino_available
+    from runtime.engine.openvino import openvino_available
     if openvino_available():
         probes |= {"ov_f32", "ov_bf16", "ov_int8"}
     assert set(floor["gflops"]) == probes == set(floor["floor_ms_per_crop"]) == set(floor["blocks"]["b1"])
@@ -163,7 +163,7 @@ def test_quick_json_pipeline_runs(quick_run):
         assert 0 < r["peak_rss_mb"] < 4000 and r["torch_loaded"] is False
     clis = [r for r in runs if r["runner"] == "hoe-infer"]
     # onnxruntime always; OpenVINO with the static int8 file when openvino is installed
-    from runtime.hoe.openvino import openvino_available
+    from runtime.engine.openvino import openvino_available
     assert [r["variant"] for r in clis] == ["ort_int8_dyn"] + (["ov_int8_bf16"] if openvino_available() else [])
     for cli in clis:
         assert cli["exit"] == 0 and cli["frames"] == 12 and cli["fps"] > 0
@@ -275,7 +275,7 @@ def run_without_openvino(tmp_path, code: str) -> subprocess.CompletedProcess:
 def test_openvino_variants_skipped_with_one_line_when_openvino_is_missing(tmp_path):
     code = ("import json, sys\n"
             "from bench.latency.variants import available_variants\n"
-            "from runtime.hoe.openvino import openvino_available\n"
+            "from runtime.engine.openvino import openvino_available\n"
             "assert not openvino_available()\n"
             "for quick, names in ((False, None), (True, None), (False, ['ov_int8', 'ort_int8_dyn'])):\n"
             "    print(json.dumps([v.name for v in available_variants(quick, names)]))\n"

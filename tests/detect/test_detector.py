@@ -13,8 +13,8 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from runtime.detect.yolox import YoloxDetector, decode_raw, letterbox, nms, postprocess
+from runtime.engine.session import make_session
 from runtime.errors import HoeError
-from runtime.hoe.session import make_session
 from runtime.types import Frame, PersonSource
 
 from yolox_stub import build_yolox_stub, raw_output

@@ -17,8 +17,8 @@ import pytest
 from bench.detector_standins import constant_model, mmdeploy_standin
 from runtime.detect.rtmdet import Preprocess, RtmdetDetector, letterbox, postprocess
 from runtime.detect.yolox import load_detector
+from runtime.engine.session import make_session
 from runtime.errors import HoeError
-from runtime.hoe.session import make_session
 from runtime.types import Frame
 
 from conftest import RecordingSession

@@ -22,8 +22,8 @@ from runtime.detect.ultralytics import (
     postprocess,
 )
 from runtime.detect.yolox import load_detector
+from runtime.engine.session import make_session
 from runtime.errors import HoeError
-from runtime.hoe.session import make_session
 from runtime.types import Frame, PersonSource
 
 from conftest import RecordingSession

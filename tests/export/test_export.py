@@ -8,7 +8,7 @@ import torch
 
 from export import to_onnx
 from export.model import part_hoe
-from runtime.hoe.session import make_session
+from runtime.engine.session import make_session
 
 
 def export(tmp_path, *args):

@@ -164,7 +164,7 @@ def test_record_verdict_merges_into_the_metadata(hoe_model_tiny, tmp_path):
     import shutil
 
     from export.fidelity import judged_device, record_verdict
-    from runtime.hoe.contract import FIDELITY
+    from runtime.contract import FIDELITY
 
     path = tmp_path / "m.int8.onnx"
     shutil.copyfile(hoe_model_tiny, path)
@@ -182,8 +182,8 @@ def test_record_verdict_merges_into_the_metadata(hoe_model_tiny, tmp_path):
 def test_to_onnx_check_data_writes_the_verdict_auto_reads(tmp_path, capsys):
     from export import to_onnx
     from export.synthetic import generate_dataset
-    from runtime.hoe.auto import candidates, read_metadata
-    from runtime.hoe.isa import host_cpu
+    from runtime.engine.auto import candidates, read_metadata
+    from runtime.engine.isa import host_cpu
 
     data = generate_dataset(tmp_path / "val", 3, seed=2, style="plain")
     out = tmp_path / "m.onnx"

@@ -225,7 +225,7 @@ def test_dynamic_int8_knobs_change_the_weights_as_named(hoe_model_tiny, tmp_path
 
 def test_to_onnx_int8_7bit_writes_the_reduce_range_file(tmp_path):
     from export import to_onnx
-    from runtime.hoe.auto import family
+    from runtime.engine.auto import family
 
     out = tmp_path / "m.onnx"
     assert to_onnx.main(["--random-init", "--config", "tiny", "--int8-7bit", "--output", str(out)]) == 0

@@ -35,7 +35,7 @@ def variants(tmp_path_factory):
     from export.synthetic import generate_dataset
     from export.to_onnx import export_onnx, metadata
     from export.train import TrainConfig, train
-    from runtime.hoe.contract import output_names
+    from runtime.contract import output_names
 
     root = tmp_path_factory.mktemp("numerics")
     generate_dataset(root / "train", 4, seed=11)

@@ -4,10 +4,10 @@
 
 - ``cpu`` / ``cuda``: an ``OrtSession`` (onnxruntime; CUDA through onnxruntime-gpu);
 - ``openvino`` (bf16 where the CPU has it, int8 layers in int8) / ``openvino-f32``: an
-  ``runtime.hoe.openvino.OpenVinoSession`` (the optional extra ``pip install .[openvino]``);
+  ``runtime.engine.openvino.OpenVinoSession`` (the optional extra ``pip install .[openvino]``);
 - ``auto`` (hoe-infer's default): the fastest faithful (file, engine) pair of this machine among the files
   export.to_onnx wrote beside ``path``, probed once and cached, said in one line on stderr
-  (runtime/hoe/auto.py, docs/cpu_paths.md).
+  (runtime/engine/auto.py, docs/cpu_paths.md).
 
 Both offer the same small interface (the ``Session`` protocol below): the model's inputs and outputs
 (``IoInfo``: name, shape with strings for dynamic dimensions, type), its metadata map, the provider that
@@ -159,7 +159,7 @@ class ChunkedSession:
     For engines whose per-crop time grows with the batch: on the AVX2 host a 3-crop call of the dynamic int8
     ViT-S took longer than three 1-crop calls (the activations of 3 crops no longer fit the core's L2;
     bench/README.md, "AVX2 host"). ``--device auto`` wraps a session in it only where its probe measured that
-    (runtime/hoe/auto.py); results are the same crops' results, in order."""
+    (runtime/engine/auto.py); results are the same crops' results, in order."""
 
     def __init__(self, inner: Session, chunk: int):
         if chunk < 1:
@@ -198,14 +198,14 @@ def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = Fals
     """Open a model file on ``device`` (one of DEVICES). Missing files, directories, non-ONNX files and an
     unusable CUDA provider are HoeErrors. ``threads``: the engine's thread count (OpenVINO's
     INFERENCE_NUM_THREADS; for onnxruntime the size of the shared pool when it is first made, or the session's
-    own pool); ``max_static_batches`` is an OpenVINO setting (runtime/hoe/openvino.py)."""
+    own pool); ``max_static_batches`` is an OpenVINO setting (runtime/engine/openvino.py)."""
     path = Path(path)
     if path.is_dir():
         raise HoeError(f"{path} is a directory; give the path of an .onnx model file")
     if not path.is_file():
         raise HoeError(f"model not found: {path}")
     if device == "auto":
-        from runtime.hoe.auto import resolve
+        from runtime.engine.auto import resolve
 
         def open_one(p, d):
             return make_session(p, d, shared_pool=shared_pool, sess_options=sess_options, threads=threads,
@@ -215,7 +215,7 @@ def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = Fals
         session = choice.session or open_one(choice.path, choice.device)
         return ChunkedSession(session, choice.chunk) if choice.chunk else session
     if device in OPENVINO_DEVICES:
-        from runtime.hoe.openvino import DEFAULT_STATIC_BATCHES, OpenVinoSession
+        from runtime.engine.openvino import DEFAULT_STATIC_BATCHES, OpenVinoSession
 
         return OpenVinoSession(path, threads=threads, precision=OPENVINO_DEVICES[device],
                                max_static_batches=DEFAULT_STATIC_BATCHES if max_static_batches is None

@@ -1,7 +1,7 @@
 """--device auto: ISA classes from faked /proc/cpuinfo, candidates and their fidelity gate, the choice on a fake
 probe table, the probe cache, the one-line message, and the whole path on a tiny hand-built model.
 
-Every expectation is written by hand from the rules in runtime/hoe/auto.py's docstring (docs/cpu_paths.md); the
+Every expectation is written by hand from the rules in runtime/engine/auto.py's docstring (docs/cpu_paths.md); the
 metadata reader is checked against the onnx library's own parse.
 """
 from __future__ import annotations
@@ -14,10 +14,10 @@ import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
-from runtime.hoe import auto
-from runtime.hoe.auto import Candidate, ProbeCache, candidates, choose, describe, eligibility, family, read_metadata
-from runtime.hoe.contract import FIDELITY, build_meta, format_fidelity, parse_fidelity
-from runtime.hoe.isa import CpuInfo, parse_cpuinfo
+from runtime.contract import FIDELITY, build_meta, format_fidelity, parse_fidelity
+from runtime.engine import auto
+from runtime.engine.auto import Candidate, ProbeCache, candidates, choose, describe, eligibility, family, read_metadata
+from runtime.engine.isa import CpuInfo, parse_cpuinfo
 
 ZEN3 = """processor\t: 0
 vendor_id\t: AuthenticAMD
@@ -314,7 +314,7 @@ def test_lone_variant_without_verdict_runs_as_given(tmp_path):
 
 def test_make_session_auto_end_to_end(tmp_path, monkeypatch, capsys):
     """The real engines on a tiny model: one line on stderr, a session of the chosen file that runs."""
-    from runtime.hoe.session import make_session
+    from runtime.engine.session import make_session
 
     monkeypatch.setenv("PARTHOE_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setattr(auto, "_LAST_HOE_DEVICE", [])
@@ -340,7 +340,7 @@ def test_cli_default_is_auto_unless_the_environment_says(monkeypatch):
 
 
 def test_crops_one_at_a_time_where_the_probe_says_so(tmp_path):
-    from runtime.hoe.session import ChunkedSession
+    from runtime.engine.session import ChunkedSession
 
     # hand-made: 3 crops in one call 390 ms, one crop 100 ms -> 3 calls 300 ms, 1.3x faster: chunk 1
     assert auto.chunk_for({1: 100.0, 3: 390.0}) == 1 and auto.effective({1: 100.0, 3: 390.0}) == {1: 100.0, 3: 300.0}
@@ -348,7 +348,7 @@ def test_crops_one_at_a_time_where_the_probe_says_so(tmp_path):
     assert auto.score({1: 100.0, 3: 390.0}) == 200.0 and auto.score({1: 100.0, 3: 250.0}) == 175.0
     # the wrapper runs crops in order and gives the batched call's results
     fp32 = tiny_hoe_model(tmp_path / "m.onnx")
-    from runtime.hoe.session import make_session
+    from runtime.engine.session import make_session
 
     inner = make_session(fp32, "cpu")
     x = np.random.default_rng(1).standard_normal((5, 3, 256, 192)).astype(np.float32)

@@ -7,8 +7,8 @@ import textwrap
 import pytest
 
 from export import to_onnx
+from runtime.engine.session import make_session, providers_for
 from runtime.errors import HoeError
-from runtime.hoe.session import make_session, providers_for
 
 
 def test_sessions_after_the_shared_pool_still_open(tmp_path):
@@ -16,7 +16,7 @@ def test_sessions_after_the_shared_pool_still_open(tmp_path):
     assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(model)]) == 0
     code = textwrap.dedent(f"""
         import numpy as np
-        from runtime.hoe.session import make_session
+        from runtime.engine.session import make_session
         a = make_session({str(model)!r}, shared_pool=True)
         b = make_session({str(model)!r}, shared_pool=False)   # a robot's own session, made afterwards
         x = np.zeros((1, 3, 256, 192), np.float32)
@@ -62,7 +62,7 @@ def test_threads_reach_onnxruntime(tmp_path):
     model = tmp_path / "t.onnx"
     assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(model)]) == 0
     code = textwrap.dedent(f"""
-        from runtime.hoe.session import make_session, _POOL
+        from runtime.engine.session import make_session, _POOL
         own = make_session({str(model)!r}, shared_pool=False, threads=1)
         print(own.ort.get_session_options().intra_op_num_threads)
         make_session({str(model)!r}, shared_pool=True, threads=2)
@@ -87,7 +87,7 @@ def test_a_refused_device_does_not_create_the_shared_pool(tmp_path):
     code = textwrap.dedent(f"""
         import onnxruntime as ort
         from runtime.errors import HoeError
-        from runtime.hoe.session import make_session, _POOL
+        from runtime.engine.session import make_session, _POOL
         if "CUDAExecutionProvider" not in ort.get_available_providers():
             try:
                 make_session({str(model)!r}, "cuda", shared_pool=True)

@@ -5,9 +5,9 @@ file several times faster than onnxruntime runs any variant (bench/latency_repor
 plugin executes int8 and bf16 matrix work on the AMX tiles, which onnxruntime's CPU provider does not.
 It is an optional extra (``pip install openvino``); nothing in the runtime needs it.
 
-``OpenVinoSession`` implements ``runtime.hoe.session.Session`` (inputs, outputs, metadata, provider, ``run``,
+``OpenVinoSession`` implements ``runtime.engine.session.Session`` (inputs, outputs, metadata, provider, ``run``,
 ``prepare``), so the detector and the HOE estimator take it like an onnxruntime session; it is chosen by
-``runtime.hoe.session.make_session(path, "openvino")`` and nowhere else. This module imports openvino only when a
+``runtime.engine.session.make_session(path, "openvino")`` and nowhere else. This module imports openvino only when a
 session is made, and imports nothing from the rest of the runtime but its errors and types (no import circle).
 
 Precision: OpenVINO's CPU plugin silently runs fp32 models in bf16 on CPUs with AMX-BF16 unless told
@@ -104,7 +104,7 @@ class OpenVinoSession:
         if not self._batch_dynamic:
             self._request(None)  # a fixed-shape model: compile it now, as onnxruntime would
 
-    # --- runtime.hoe.session.Session -------------------------------------------------------------------------
+    # --- runtime.engine.session.Session -------------------------------------------------------------------------
     def get_inputs(self) -> list[IoInfo]:
         return list(self._inputs)
 

@@ -1,6 +1,6 @@
 """``--device auto``: the fastest faithful (model file, engine) pair on this machine, probed once and cached.
 
-Called by ``runtime.hoe.session.make_session(path, "auto")``; the full explanation, with the measured tables,
+Called by ``runtime.engine.session.make_session(path, "auto")``; the full explanation, with the measured tables,
 is docs/cpu_paths.md. Steps:
 
 1. candidates: the files ``python -m export.to_onnx`` wrote next to the given one (``NAME.onnx`` and every
@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.hoe.contract import FIDELITY, is_part_hoe, parse_fidelity
-from runtime.hoe.isa import CpuInfo, host_cpu
+from runtime.contract import FIDELITY, is_part_hoe, parse_fidelity
+from runtime.engine.isa import CpuInfo, host_cpu
 
 PROBE_RUNS = 3  # timed calls per batch size and candidate (after one untimed call)
 PROBE_BATCHES = (1, 3)
@@ -421,7 +421,7 @@ def resolve(path: str | Path, open_session, *, threads: int | None = None, cpu: 
     path = Path(path)
     cpu = cpu or host_cpu()
     if have_openvino is None:
-        from runtime.hoe.openvino import openvino_available
+        from runtime.engine.openvino import openvino_available
         have_openvino = openvino_available()
     if have_cuda is None:
         import onnxruntime as ort

@@ -1,4 +1,4 @@
-"""runtime/hoe/openvino.py against onnxruntime on the same files (skipped without openvino)."""
+"""runtime/engine/openvino.py against onnxruntime on the same files (skipped without openvino)."""
 import numpy as np
 import pytest
 
@@ -7,8 +7,8 @@ from runtime.hoe.estimator import HoeEstimator
 
 ov = pytest.importorskip("openvino")
 
-from runtime.hoe.openvino import PROVIDER, OpenVinoSession  # noqa: E402
-from runtime.hoe.session import Session, make_session  # noqa: E402
+from runtime.engine.openvino import PROVIDER, OpenVinoSession  # noqa: E402
+from runtime.engine.session import Session, make_session  # noqa: E402
 
 
 def smooth_batch(n, seed=0):
