@@ -1,4 +1,4 @@
-"""Stand-in ONNX files for every detector kind ``runtime.detect.yolox.load_detector`` knows, built with onnx.helper.
+"""Stand-in ONNX files for every detector kind ``runtime.detect.load.load_detector`` knows, built with onnx.helper.
 
 Each stand-in has the real interface of its kind (input and output names, shapes, dtypes, and the metadata its
 exporter writes) and a *constant* answer chosen by the caller: the graph reads its input (onnxruntime checks
@@ -197,7 +197,7 @@ def standin_paths(folder, seed: int = 0) -> dict[str, Path]:
 def time_pre_post(paths: dict[str, Path], frame: np.ndarray, runs: int = 50) -> dict[str, dict[str, float]]:
     """Median ms per frame of each kind: ``pre`` (letterbox + tensor: ``prepare``), ``net`` (the constant
     network call), ``post`` (decoding, NMS, clip: ``decode``) and ``total`` (``detector(frame)``)."""
-    from runtime.detect.yolox import load_detector
+    from runtime.detect.load import load_detector
 
     results = {}
     hw = frame.shape[:2]

@@ -5,7 +5,7 @@
         result = pipe.process(frame)      # FrameResult: one PersonResult per reported track
 
 Each stage comes in through a small interface, never by its type: the person source is any
-``runtime.types.PersonSource`` (a detector from ``runtime.detect.yolox.load_detector``, ``ExternalBoxes``, a
+``runtime.types.PersonSource`` (a detector from ``runtime.detect.load.load_detector``, ``ExternalBoxes``, a
 robot's own perception) or the path of a detector file; the HOE model is a ``HoeEstimator`` (on any
 ``runtime.engine.session.Session``) or the path of a Part-HOE file.
 
@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.detect.yolox import load_detector
+from runtime.detect.load import load_detector
 from runtime.errors import HoeError
 from runtime.hoe.crop import cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator

@@ -109,7 +109,7 @@ def kind_runners(folder) -> dict:
     ultralytics raw and ``nms=True``, RTMDet end2end), each its own class from ``load_detector`` on its own
     onnxruntime pool of every CPU. Their networks are constants, so they time pre- and post-processing only."""
     from bench.detector_standins import standin_paths
-    from runtime.detect.yolox import load_detector
+    from runtime.detect.load import load_detector
     from runtime.engine.session import make_session, session_options
 
     runners = {}

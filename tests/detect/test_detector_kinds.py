@@ -1,4 +1,4 @@
-"""``runtime.detect.yolox.load_detector``: which kind a file is, refusals of files it does not know, and the one
+"""``runtime.detect.load.load_detector``: which kind a file is, refusals of files it does not know, and the one
 contract of every kind (the same persons in a frame come back as the same Detections, whatever the file).
 
 Each kind's stand-in encodes the same frame-pixel persons through that kind's own documented geometry,
@@ -13,7 +13,10 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from bench.detector_standins import constant_model, mmdeploy_standin, standin_paths, ultralytics_standin
-from runtime.detect.yolox import RtmdetDetector, UltralyticsDetector, YoloxDetector, load_detector
+from runtime.detect.load import load_detector
+from runtime.detect.rtmdet import RtmdetDetector
+from runtime.detect.ultralytics import UltralyticsDetector
+from runtime.detect.yolox import YoloxDetector
 from runtime.errors import HoeError
 from runtime.pipeline import Pipeline, PipelineConfig
 from runtime.types import Frame, PersonSource

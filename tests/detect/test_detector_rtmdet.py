@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from bench.detector_standins import constant_model, mmdeploy_standin
+from runtime.detect.load import load_detector
 from runtime.detect.rtmdet import Preprocess, RtmdetDetector, letterbox, postprocess
-from runtime.detect.yolox import load_detector
 from runtime.engine.session import make_session
 from runtime.errors import HoeError
 from runtime.types import Frame

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from bench.detector_standins import constant_model, ultralytics_metadata, ultralytics_standin
+from runtime.detect.load import load_detector
 from runtime.detect.ultralytics import (
     UltralyticsDetector,
     decode_nms,
@@ -21,7 +22,6 @@ from runtime.detect.ultralytics import (
     letterbox_geometry,
     postprocess,
 )
-from runtime.detect.yolox import load_detector
 from runtime.engine.session import make_session
 from runtime.errors import HoeError
 from runtime.types import Frame, PersonSource
