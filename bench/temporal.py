@@ -77,6 +77,15 @@ def clip_dirs(root: Path, seeds, demo: bool) -> list[tuple[str, Path]]:
     return out
 
 
+def motion_dirs(root: Path, seeds, tuning: bool, demo: bool) -> list[tuple[str, Path]]:
+    """(name, folder) of the motion clips (bench/worlds/motion_clips.py) of ``seeds``, the tuning set (no
+    held-out family) or the report set, and the demo clip; rendered into ``root`` when not there yet."""
+    from bench.worlds.motion_clips import render_motion_clip
+
+    out = [render_motion_clip(root, seed, tuning) for seed in seeds]
+    return out + [c for c in clip_dirs(root, (), demo)]
+
+
 def _video_of(clip: Path) -> Path:
     return clip / json.loads((clip / "gt.json").read_text())["video"]
 
@@ -283,8 +292,14 @@ def main(argv=None) -> int:
     ap = CommandParser(prog="python -m bench.temporal", description=__doc__.split("\n")[0])
     ap.add_argument("--model", required=True, type=Path, help="Part-HOE ONNX model")
     ap.add_argument("--clips", type=Path, default=Path(".cache/bench_temporal"), help="where clips are rendered")
-    ap.add_argument("--seeds", default="0-5", help="held-out clip seeds, e.g. 0-5 or 0,3 (default 0-5)")
+    ap.add_argument("--world", choices=("motion", "clips"), default="motion",
+                    help="motion: bench/worlds/motion_clips.py's scripts (the report set, or --tuning's); clips: "
+                         "bench/worlds/heading_clips.py's")
+    ap.add_argument("--tuning", action="store_true", help="motion world: the tuning set (no held-out family)")
+    ap.add_argument("--seeds", help="clip seeds, e.g. 0-5 or 0,3 (default: clips 0-5; motion 100-149, tuning 0-49)")
     ap.add_argument("--no-demo", action="store_true", help="skip the demo clip")
+    ap.add_argument("--no-walk-check", action="store_true",
+                    help="skip the second pipeline run per clip that checks the grid+walk replay (half the time)")
     ap.add_argument("--json", type=Path, help="write every table as JSON here")
     ap.add_argument("--set", action="append", default=[], metavar="KIND.KEY=VALUE",
                     help="a filter setting for the replay, e.g. grid.floor=0.1 or kalman.gate_chi2=3.84 (repeatable)")
@@ -306,9 +321,14 @@ def main(argv=None) -> int:
             return 2
     t0 = time.time()
     recorded = []
-    for name, clip in clip_dirs(args.clips, parse_seeds(args.seeds), not args.no_demo):
+    if args.world == "motion":
+        seeds = parse_seeds(args.seeds or ("0-49" if args.tuning else "100-149"))
+        clip_list = motion_dirs(args.clips, seeds, args.tuning, not args.no_demo)
+    else:
+        clip_list = clip_dirs(args.clips, parse_seeds(args.seeds or "0-5"), not args.no_demo)
+    for name, clip in clip_list:
         rec = record(clip, args.model)
-        for checked in (rec, record(clip, args.model, walk_cue=True)):
+        for checked in (rec,) if args.no_walk_check else (rec, record(clip, args.model, walk_cue=True)):
             worst = check_replay(checked) if checked["same_code"] else None
             what = WALK if checked.get("walk_cue") else checked["temporal"]
             if worst is None:
@@ -319,10 +339,12 @@ def main(argv=None) -> int:
                 return 1
         recorded.append((name, clip, rec))
         print(f"[temporal] {name}: {len(rec['frames'])} frames, pipeline {rec['hoe_s']} s", file=sys.stderr)
-    groups = {"held-out clips": [c for c in recorded if c[0] != "demo"],
+    title = {"clips": "held-out clips", "motion": "motion tuning set" if args.tuning else "motion report set"}
+    groups = {title[args.world]: [c for c in recorded if c[0] != "demo"],
               "demo clip": [c for c in recorded if c[0] == "demo"]}
     for fps in FPS_CYCLE:
-        groups[f"held-out at {int(fps)} FPS"] = [c for c in recorded if c[0] != "demo" and c[2]["fps"] == fps]
+        groups[f"{title[args.world]} at {int(fps)} FPS"] = [c for c in recorded
+                                                            if c[0] != "demo" and c[2]["fps"] == fps]
     results = {}
     for title, clips in groups.items():
         if clips:
