@@ -1,0 +1,55 @@
+"""export/filter_calibration.py: the tempering fit against a closed form, and the metadata round trip.
+
+Reference for the fit: with a negligible floor, a model distribution p_j ~ exp(-d_j^2 / (2 s_p^2)) around its
+estimate, tempered by beta c, is a Gaussian of variance s_p^2 / (beta c); if the true heading lies N(0, s_e^2)
+from the estimate, the expected log score is largest where that variance equals s_e^2, so
+beta* = s_p^2 / (c s_e^2) (the maximum-likelihood variance of a Gaussian is the data's variance).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from export.filter_calibration import METADATA_KEY, SOURCE_KEY, fit_temper, write_metadata
+
+
+def gaussian_model(n, s_p, s_e, conf, seed=0):
+    rng = np.random.default_rng(seed)
+    est = rng.uniform(0, 360, n)
+    truth = (est + rng.normal(0, s_e, n)) % 360.0
+    th = np.arange(72) * 5.0
+    d = (th[None, :] - est[:, None] + 180.0) % 360.0 - 180.0
+    p = np.exp(-0.5 * (d / s_p) ** 2)
+    return p / p.sum(axis=1, keepdims=True), np.full(n, conf), truth
+
+
+@pytest.mark.parametrize("s_p, s_e, conf", [(20.0, 10.0, 1.0), (12.0, 12.0, 0.5), (30.0, 21.2, 0.8)])
+def test_fit_matches_the_gaussian_closed_form(s_p, s_e, conf):
+    probs, c, truth = gaussian_model(4000, s_p, s_e, conf)
+    beta, scores = fit_temper(probs, c, truth, floor=1e-9, min_conf=0.0, grid=np.geomspace(0.3, 20, 201))
+    want = s_p ** 2 / (conf * s_e ** 2)
+    assert beta == pytest.approx(want, rel=0.12)  # 5 deg bins and 4000 samples: about 10 % from the closed form
+    assert scores.argmax() not in (0, len(scores) - 1)  # a true interior maximum, not the grid's edge
+
+
+def test_overconfident_model_gets_a_small_temper():
+    sharp, c, truth = gaussian_model(2000, 8.0, 40.0, 1.0, seed=1)
+    blurred, c2, truth2 = gaussian_model(2000, 40.0, 8.0, 1.0, seed=1)
+    assert fit_temper(sharp, c, truth)[0] < 0.5 < 5.0 < fit_temper(blurred, c2, truth2)[0]
+
+
+def test_metadata_round_trip(tmp_path):
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+
+    graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g",
+                              [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
+                              [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])])
+    model = helper.make_model(graph)
+    model.metadata_props.add(key="bins", value="72")
+    model.metadata_props.add(key=METADATA_KEY, value="1.0")
+    path = tmp_path / "m.onnx"
+    onnx.save(model, str(path))
+    write_metadata(path, {METADATA_KEY: "3.5", SOURCE_KEY: "test"})
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert props == {"bins": "72", METADATA_KEY: "3.5", SOURCE_KEY: "test"}
