@@ -48,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--min-speed-hps", type=float, default=DEFAULTS.min_speed_hps,
                    help="image speed, box heights a second")
     w.add_argument("--max-turn-deg", type=float, default=DEFAULTS.max_turn_deg, help="180 = no straightness check")
+    w.add_argument("--max-height-ratio", type=float, default=DEFAULTS.max_height_ratio,
+                   help="box heights over the window, largest / smallest; a large value turns the check off")
     ap.add_argument("--max-frames", type=int, metavar="N")
     ap.add_argument("--threads", type=int, metavar="N", help="onnxruntime threads (default one per core)")
     ap.add_argument("--markdown", metavar="PATH", help="write the table here too")
@@ -82,7 +84,8 @@ def main(argv=None) -> int:
     from runtime.cli import _robot_stage
     from runtime.detect.boxes import ExternalBoxes
 
-    settings = WalkSettings(args.half_window_s, args.min_speed_mps, args.min_speed_hps, args.max_turn_deg)
+    settings = WalkSettings(args.half_window_s, args.min_speed_mps, args.min_speed_hps, args.max_turn_deg,
+                            args.max_height_ratio)
     if args.max_frames is not None and args.max_frames < 1:
         raise UsageError(f"--max-frames must be >= 1, got {args.max_frames}")
     use_pose = args.pose == "on" or (args.pose == "auto" and pose_ref.available())

@@ -75,7 +75,8 @@ class PoseReference:
     """Collects crops by key (``add``), runs them through the worker ``CHUNK`` at a time; ``finish`` returns
     {key: heading} (NaN where BlazePose found no person) and the worker's seconds inside BlazePose."""
 
-    def __init__(self, complexity: int = 1, python: str = PYTHON):
+    def __init__(self, complexity: int = 1, python: str | None = None):
+        python = python or PYTHON
         if not Path(python).is_file():
             raise HoeError(f"the pose reference needs mediapipe in its own environment at {python} (or "
                            "HOE_POSE_PYTHON): run bash bench/real_check/setup_pose_env.sh, or give --pose off")

@@ -132,6 +132,7 @@ def plot(comparisons: list[Comparison], path, title: str) -> None:
     ax2.set_xticks(range(4), [f"{s[0]}\n{s[1]:g}-{s[2]:g}" for s in SECTORS])
     ax2.set(xlabel="seen from (reference heading)", ylabel="MAE (deg)")
     ax2.axhline(90, color="k", ls=":", lw=1)
+    ax2.legend(fontsize=6, loc="upper left")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -5,11 +5,14 @@ Per track, the positions p of the frames where the tracker matched a detection (
 at frame times t = index / fps. With h = ``half_window_s`` * fps frames (at least 1), frame f has a reference
 when frames f - h, f and f + h all have a position:
 
-1. velocity v = (p(f + h) - p(f - h)) / (2 h dt): the centred difference, no lag in either direction;
+1. velocity v: the least-squares slope of p against t over the frames of [f - h, f + h] that have a position
+   (centred: no lag in either direction; the slope uses every position, so foot-point jitter averages out);
 2. speed: |v| in metres a second on the ground, or |v| / (box height at f) in box heights a second in the
    image; the frame counts when the speed is at least the ``min_speed_*`` of its kind;
-3. straightness: the turn between the two halves, the angle between p(f) - p(f - h) and p(f + h) - p(f), is at
-   most ``max_turn_deg`` (a person turning, stopping or starting is no steady walker);
+3. straightness: the turn between the two halves, the angle between the slopes over [f - h, f] and [f, f + h],
+   is at most ``max_turn_deg`` (a person turning, stopping or starting is no steady walker); and the box keeps its
+   size: the largest of the three box heights is at most ``max_height_ratio`` times the smallest (a box cut
+   by an occluder or merged with another person's moves its foot point without the person moving);
 4. heading, MEBOW (0 = back to the camera, 90 = facing image-left, 180 = facing the camera):
    - **ground** (camera geometry known; positions in the robot frame, x forward, y left, or in the odometry
      frame with the robot's yaw ``yaw_o`` at f): psi = atan2(v_y, v_x) - yaw_o is the walking direction in the
@@ -34,23 +37,27 @@ from runtime.errors import HoeError
 class WalkSettings:
     """Who counts as a steady walker (thresholds and why: docs/real_check.md, section "Steady walkers")."""
 
-    half_window_s: float = 0.2  # the centred difference spans 2 x this; 0.4 s is about one stride
+    half_window_s: float = 0.4  # the slope spans 2 x this: 0.8 s is about one gait cycle (two steps)
     min_speed_mps: float = 0.5  # ground: a slow walk is 0.8-1 m/s, standing sway and foot jitter stay below
     min_speed_hps: float = 0.2  # image: box heights a second (0.02 a frame at 10 fps, about 0.35 m/s across)
-    max_turn_deg: float = 45.0  # straightness: the two halves of the window turn by at most this
+    max_turn_deg: float = 30.0  # straightness: the two halves of the window turn by at most this
+    # the box heights over the window, largest / smallest, at most this (walking at 1.4 m/s straight at the
+    # camera from 3 m for 0.8 s grows the box 1.46x)
+    max_height_ratio: float = 1.5
 
     def __post_init__(self) -> None:
         if not (self.half_window_s > 0 and self.min_speed_mps >= 0 and self.min_speed_hps >= 0
-                and 0 <= self.max_turn_deg <= 180):
+                and 0 <= self.max_turn_deg <= 180 and self.max_height_ratio >= 1):
             raise HoeError(f"walker thresholds out of range: half window {self.half_window_s} s (> 0), speeds "
                            f"{self.min_speed_mps} m/s and {self.min_speed_hps} heights/s (>= 0), turn "
-                           f"{self.max_turn_deg} deg (0-180)")
+                           f"{self.max_turn_deg} deg (0-180), height ratio {self.max_height_ratio} (>= 1)")
 
     def describe(self, ground: bool, fps: float) -> str:
         speed = (f"{self.min_speed_mps:g} m/s on the ground" if ground else
                  f"{self.min_speed_hps:g} box heights/s in the image ({self.min_speed_hps / fps:.3g} a frame)")
-        return (f"speed >= {speed}, turn <= {self.max_turn_deg:g} deg over {2 * self.half_window_s:g} s "
-                f"windows ({self.half_frames(fps)} frames each side)")
+        return (f"speed >= {speed}, turn <= {self.max_turn_deg:g} deg and box heights within "
+                f"{self.max_height_ratio:g}x over {2 * self.half_window_s:g} s windows ({self.half_frames(fps)} "
+                "frames each side)")
 
     def half_frames(self, fps: float) -> int:
         return max(1, int(round(self.half_window_s * fps)))
@@ -83,23 +90,33 @@ def walking_references(tracks: dict[int, dict[int, TrackPoint]], fps: float, gro
     """{(frame, track id): reference heading} for every steady-walker frame of ``tracks`` ({id: {frame:
     TrackPoint}}), by the module docstring's steps."""
     h = settings.half_frames(fps)
-    dt = 1.0 / fps
     out: dict[tuple[int, int], float] = {}
     for tid, points in tracks.items():
         for f, here in points.items():
-            before, after = points.get(f - h), points.get(f + h)
-            if before is None or after is None:
+            if f - h not in points or f + h not in points:
                 continue
-            p0, p1, p2 = (np.asarray(q.position, np.float64) for q in (before, here, after))
-            v = (p2 - p0) / (2 * h * dt)
+            window = [(g, points[g]) for g in range(f - h, f + h + 1) if g in points]
+            v = slope(window, fps)
             speed = float(np.hypot(*v))
-            if speed < (settings.min_speed_mps if ground else settings.min_speed_hps * here.box_h):
+            if speed == 0.0 or speed < (settings.min_speed_mps if ground else settings.min_speed_hps * here.box_h):
                 continue
-            if speed == 0.0 or turn_deg(p1 - p0, p2 - p1) > settings.max_turn_deg:
+            first, second = slope([w for w in window if w[0] <= f], fps), slope([w for w in window if w[0] >= f], fps)
+            if turn_deg(first, second) > settings.max_turn_deg:
+                continue
+            heights = [q.box_h for _, q in window]
+            if max(heights) > settings.max_height_ratio * min(heights):
                 continue
             out[(f, tid)] = (ground_heading(v[0], v[1], here.ray_yaw, here.frame_yaw) if ground
                              else image_heading(v[0], v[1]))
     return out
+
+
+def slope(window, fps: float) -> np.ndarray:
+    """Least-squares velocity (per second) of [(frame, TrackPoint)], at least two frames."""
+    t = np.array([g for g, _ in window], np.float64) / fps
+    p = np.array([q.position for _, q in window], np.float64)
+    tc = t - t.mean()
+    return (tc[:, None] * (p - p.mean(axis=0))).sum(axis=0) / (tc * tc).sum()
 
 
 def turn_deg(a: np.ndarray, b: np.ndarray) -> float:
