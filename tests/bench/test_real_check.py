@@ -202,3 +202,22 @@ def test_pose_on_without_its_environment_is_one_line(tmp_path, small_video, hoe_
                              "--pose", "on"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1 and "setup_pose_env.sh" in err[-1]
+
+
+@pytest.mark.skipif(not pose_ref.available(), reason="no mediapipe environment (bench/real_check/setup_pose_env.sh)")
+def test_blazepose_reference_against_rendered_labels():
+    from export.synthetic import render_sample
+
+    rng = np.random.default_rng(0)
+    ref, labels = pose_ref.PoseReference(), {}
+    for i in range(48):
+        r = render_sample(rng, view="full", deg=7.5 * i, style="varied")
+        x, y, w, h = r.bbox_xywh
+        labels[i] = r.deg
+        ref.add(i, pose_crop(r.image, (x, y, x + w, y + h)))
+    got = {i: d for i, d in ref.finish().items() if np.isfinite(d)}
+    err = np.abs([wrapped(d, labels[i]) for i, d in got.items()])
+    # measured: 22 of 48 rendered figures found, median error 12.7 deg (the stick figure is far from its training set)
+    assert len(got) >= 12 and np.median(err) < 25.0
+    side = {i: d for i, d in got.items() if 60 <= labels[i] <= 120 or 240 <= labels[i] <= 300}
+    assert side and all(abs(wrapped(d, labels[i])) < 90 for i, d in side.items())  # left is left, right is right
