@@ -25,6 +25,21 @@ Update with the model's distribution p (N bins) and confidence c:
   (a flip), so one flipped frame scales the current mode by ``floor`` at worst instead of removing it. When
   the distribution is not given, p_j = exp(-wrap(theta_j - z)^2 / (2 fallback_std^2)) around the angle z.
 
+Guard (it cannot run away from the evidence; ``guard_h`` > 0 turns it on): before each update, the evidence
+the frame gives for the filter's belief against "the heading could be anywhere" is the log predictive ratio of
+the model's own distribution (p normalised to sum 1; the fallback's Gaussian when p is not given)
+  l_t = log( N sum_j m_j p_j )   (m the predicted heading marginal; a uniform belief gives l = 0),
+> 0 when the model puts its mass where the belief is, very negative when its mass is near another mode (a
+flip, or a lasting error the belief does not share). A one-sided CUSUM adds the shortfall, time-normalised to
+0.1 s frames so that the rule is the same at every frame rate from 10 FPS up (w = min(dt / 0.1 s, 1); below
+10 FPS, per frame):
+  S_t = max(0, S_{t-1} + w (min(-l_t, guard_clip) - guard_k)),
+and when S_t > guard_h the belief is dropped: the table is re-seeded from this frame's likelihood alone,
+g[k, j] <- prior(k) L_j (normalised), and S <- 0. A lasting disagreement of d = -l per 0.1 s is followed after
+about guard_h / (d - guard_k) tenths of a second; one frame adds at most guard_clip - guard_k, which stays under
+guard_h, so a one-frame flip is never followed by the guard (the floor keeps it from being followed by the
+update). A flat distribution (an unsure model) gives l = 0: S falls by guard_k each 0.1 s.
+
 Walking cue (``update(..., walk=(heading, speed))`` / ``predict(walk)``; runtime/robot/walking.py measures
 it; off unless the pipeline's ``walk_cue`` is on): a person walking at ground speed s is taken to face the
 walk's heading psi, up to a von Mises spread and a floor for the ones who do not (a side step, walking
@@ -64,7 +79,8 @@ class GridHeadingFilter:
                  rate_prior_std_deg: float = 200.0, switch_s: float = 0.7, temper: float = 2.5,
                  floor: float = 0.01, min_conf: float = 0.05, half_window_deg: float = 60.0,
                  fallback_std_deg: float = 15.0, std_scale: float = 1.0, spread: str = "circle",
-                 walk_kappa: float = 4.0, walk_floor: float = 0.02, walk_ref_speed_mps: float = 1.0):
+                 walk_kappa: float = 4.0, walk_floor: float = 0.02, walk_ref_speed_mps: float = 1.0,
+                 guard_h: float = 0.0, guard_k: float = 0.5, guard_clip: float = 3.0):
         if bins < 8 or rate_cells < 0 or not dt > 0:
             raise ValueError(f"need bins >= 8, rate_cells >= 0, dt > 0; got {bins}, {rate_cells}, {dt}")
         self.dt, self.n, self.offset = float(dt), int(bins), float(bin_offset_deg)
@@ -80,6 +96,12 @@ class GridHeadingFilter:
                              f"{walk_floor}, {walk_ref_speed_mps}")
         self.walk_kappa, self.walk_floor = float(walk_kappa), float(walk_floor)
         self.walk_ref = float(walk_ref_speed_mps)
+        if not (guard_h >= 0 and guard_k >= 0 and guard_clip > 0 and (guard_h == 0 or guard_clip - guard_k < guard_h)):
+            raise ValueError(f"need guard_h >= 0, guard_k >= 0, 0 < guard_clip - guard_k < guard_h (one frame "
+                             f"alone never re-seeds); got {guard_h}, {guard_k}, {guard_clip}")
+        self.guard_h, self.guard_k, self.guard_clip = float(guard_h), float(guard_k), float(guard_clip)
+        self.guard_s = 0.0  # the CUSUM S_t of the module docstring
+        self.reseeds = 0  # how often the guard dropped the belief (since the last reset)
         self.half = max(1, int(round(half_window_deg / self.width)))
         self.theta = np.arange(self.n) * self.width + self.offset  # bin centres, degrees
         self.rates = (np.arange(2 * rate_cells + 1) - rate_cells) * float(rate_step_deg)  # deg/s
@@ -104,12 +126,18 @@ class GridHeadingFilter:
         self.std_deg: float | None = None
         self.rate_deg: float | None = None
 
-    def likelihood(self, deg: float, conf: float, probs=None) -> np.ndarray:
-        """L_j of the module docstring: (N,) values in [floor, 1]."""
+    def model_distribution(self, deg: float, probs=None) -> np.ndarray:
+        """p of the module docstring, normalised to sum 1: the model's distribution, or the fallback's Gaussian
+        around ``deg`` when it is not given (or not N finite values >= 0 with a positive one)."""
         p = None if probs is None else np.asarray(probs, dtype=np.float64).reshape(-1)
         if p is None or p.size != self.n or not (np.isfinite(p).all() and (p >= 0).all() and p.max() > 0):
             d = (self.theta - float(deg) + 180.0) % 360.0 - 180.0
             p = np.exp(-0.5 * (d / self.fallback_std) ** 2)
+        return p / p.sum()
+
+    def likelihood(self, deg: float, conf: float, probs=None) -> np.ndarray:
+        """L_j of the module docstring: (N,) values in [floor, 1]."""
+        p = self.model_distribution(deg, probs)
         beta = self.temper * max(float(conf), self.min_conf)
         return self.floor + (1.0 - self.floor) * (p / p.max()) ** beta
 
@@ -119,6 +147,7 @@ class GridHeadingFilter:
         if not usable(deg, conf):
             return self.predict(walk)
         like = self.likelihood(deg, conf, probs)
+        dist = self.model_distribution(deg, probs) if self.guard_h > 0 else None
         w = self.walk_weight(*walk) if walk is not None else None
         if w is not None:
             like = like * w  # the same as multiplying after the update: normalising is linear
@@ -126,13 +155,29 @@ class GridHeadingFilter:
             self.g = self._prior[:, None] * like[None, :]
         else:
             self._predict()
-            self.g = self.g * like[None, :]
+            if self._guard(dist):
+                self.g = self._prior[:, None] * like[None, :]
+            else:
+                self.g = self.g * like[None, :]
         total = self.g.sum()
         if not total > 0 or not math.isfinite(total):  # cannot happen with floor > 0; restart rather than NaN
             self.g = self._prior[:, None] * like[None, :]
             total = self.g.sum()
         self.g /= total
         return self._read()
+
+    def _guard(self, dist: np.ndarray | None) -> bool:
+        """The CUSUM step of the module docstring on this frame's model distribution p; True: re-seed now."""
+        if self.guard_h <= 0:
+            return False
+        ratio = self.n * float(self.g.sum(axis=0) @ dist)
+        shortfall = min(-math.log(max(ratio, 1e-300)), self.guard_clip)
+        self.guard_s = max(0.0, self.guard_s + min(self.dt / 0.1, 1.0) * (shortfall - self.guard_k))
+        if self.guard_s > self.guard_h:
+            self.guard_s = 0.0
+            self.reseeds += 1
+            return True
+        return False
 
     def walk_weight(self, heading_deg: float, speed_mps: float) -> np.ndarray | None:
         """W_j of the module docstring (N,), in [walk_floor, 1]; None for a cue that is not a number."""
@@ -168,6 +213,7 @@ class GridHeadingFilter:
 
     def reset(self) -> None:
         self.g = None
+        self.guard_s, self.reseeds = 0.0, 0
         self.deg = self.std_deg = self.rate_deg = None
 
     def marginal(self) -> np.ndarray | None:
