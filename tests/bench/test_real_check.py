@@ -221,3 +221,47 @@ def test_blazepose_reference_against_rendered_labels():
     assert len(got) >= 12 and np.median(err) < 25.0
     side = {i: d for i, d in got.items() if 60 <= labels[i] <= 120 or 240 <= labels[i] <= 300}
     assert side and all(abs(wrapped(d, labels[i])) < 90 for i, d in side.items())  # left is left, right is right
+
+
+def _box(geo: CameraGeometry, x: float, y: float) -> list[float]:
+    """The box of a 1.7 m x 0.5 m person standing at (x, y) in the robot frame, seen by a level camera."""
+    k, h = geo.intrinsics, geo.mount.position[2]
+    u, v_foot, v_head = k.cx - k.fx * y / x, k.cy + k.fy * h / x, k.cy - k.fy * (1.7 - h) / x
+    half = 0.25 * k.fx / x
+    return [u - half, v_head, u + half, v_foot]
+
+
+@pytest.mark.parametrize("walking", [False, True])
+def test_odometry_keeps_a_turning_robot_from_making_walkers(tmp_path, hoe_model_tiny, walking):
+    from bench.real_check.collect import collect
+    from runtime.detect.boxes import ExternalBoxes
+    from runtime.pipeline import Pipeline, PipelineConfig
+    from runtime.robot.frame import RobotFrame
+    from runtime.types import Frame, PlanarPose
+
+    fps, n = 10.0, 24
+    yaws = [-0.36 + 0.3 * i / fps for i in range(n)]  # turning left in place at 0.3 rad/s
+    world = [(4.0, (-0.6 + 1.0 * i / fps) if walking else 0.0) for i in range(n)]  # odometry frame, metres
+    lines, frames = [], []
+    for i, (yaw, (wx, wy)) in enumerate(zip(yaws, world)):
+        c, s = math.cos(yaw), math.sin(yaw)
+        rx, ry = c * wx + s * wy, -s * wx + c * wy  # the person in the robot frame
+        lines.append(json.dumps({"frame": i, "boxes": [[*_box(GEO, rx, ry), 0.95]]}))
+        frames.append(Frame(image=np.zeros((480, 640, 3), np.uint8), index=i, time_s=i / fps,
+                            odom=PlanarPose(0.0, 0.0, yaw)))
+    (tmp_path / "b.jsonl").write_text("\n".join(lines) + "\n")
+
+    def run(with_odom: bool):
+        pipe = Pipeline(hoe_model_tiny, ExternalBoxes(tmp_path / "b.jsonl"), config=PipelineConfig(fps=fps),
+                        robot=RobotFrame(GEO), warn_untrained=False)
+        src = frames if with_odom else [Frame(f.image, f.index, f.time_s) for f in frames]
+        got = collect(src, pipe, None)
+        assert got.odometry == with_odom
+        return walking_references(got.tracks, fps, True, WalkSettings())
+
+    with_odom, without = run(True), run(False)
+    if not walking:  # in the robot's frame the still person sweeps right at about 1.2 m/s: a false walker
+        assert with_odom == {} and without and all(abs(wrapped(d, 270.0)) < 20.0 for d in without.values())
+    else:  # walking left (+y) at 1 m/s across the view (heading 90), the robot turning with them
+        assert len(with_odom) >= 8 and all(abs(wrapped(d, 90.0)) < 20.0 for d in with_odom.values()), with_odom
+        assert without == {}  # seen from the turning robot they barely move (1.0 - 1.2 m/s across)
