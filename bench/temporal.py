@@ -130,7 +130,7 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
                                 "gated": p.gated_deg, "smoothed": p.smoothed_deg, "std": p.smoothed_std_deg,
                                 "box": [float(v) for v in p.box], "predicted": "box_predicted" in p.flags,
                                 "probs": None if e is None or e.probs is None else
-                                [round(float(v), 7) for v in e.probs]})
+                                [float(v) for v in e.probs]})
             frames.append({"frame": frame.index, "removed": sorted(int(i) for i in pipe.tracker.removed_ids),
                            "persons": persons})
     finally:
