@@ -18,21 +18,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import sys
 
 from runtime.engine.session import DEVICES
-from runtime.errors import (
-    EXIT_ERROR,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_USAGE,
-    CommandParser,
-    HoeError,
-    UsageError,
-    sigterm_as_interrupt,
-)
+from runtime.errors import EXIT_INTERRUPTED, EXIT_OK, CommandParser, HoeError, UsageError, guarded_main
 from runtime.hoe.temporal_filters import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL, TEMPORAL_FILTERS
 
 MAX_IMAGE_PIXELS = 1 << 27  # 134 megapixels: larger images (or headers claiming them) are refused by OpenCV
@@ -46,13 +36,22 @@ PIPELINE_OPTIONS = {"detect_every": "detect_every", "max_crops": "max_crops", "m
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from runtime.track.tracker import TrackerConfig
-
-    birth = TrackerConfig.birth_margin
+    """hoe-infer's options, in the order ``--help`` lists them (one function per kind of option)."""
     p = CommandParser(
         prog="hoe-infer",
         description="Per-person human orientation (Part-HOE, MEBOW convention: 0 = facing away from the camera, "
                     "90 = facing image-left, 180 = facing the camera) for a video, camera or image folder.")
+    _source_options(p)
+    _model_options(p)
+    _schedule_options(p)
+    _run_options(p)
+    _robot_options(p)
+    _robot_output_options(p)
+    return p
+
+
+def _source_options(p: argparse.ArgumentParser) -> None:
+    """Where the frames come from: a video, a camera, an image folder or a bag, and the bag's topics."""
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--video", metavar="PATH|URL",
                      help="video file (.mp4, .avi, ...) or network stream (rtsp://..., http(s)://...)")
@@ -75,6 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stream-timeout", type=float, default=10.0, metavar="S",
                    help="network stream: seconds allowed to open it and for each frame; camera: for each frame "
                         "(default 10); then the broken-stream exit code")
+
+
+def _model_options(p: argparse.ArgumentParser) -> None:
+    """The HOE model, the persons (a detector or boxes from outside), the engine and the outputs."""
     p.add_argument("--model", required=True, help="Part-HOE ONNX model (python -m export.to_onnx)")
     people = p.add_mutually_exclusive_group(required=True)
     people.add_argument("--detector", metavar="PATH",
@@ -97,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="annotated video: a fragmented MP4 (mp4v; name it .mp4, .m4v or .mov), readable however the "
                         "run ends (docs/runtime.md)")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+
+
+def _schedule_options(p: argparse.ArgumentParser) -> None:
+    """What runs on which frame, the heading filter and the tracker's thresholds."""
+    from runtime.track.tracker import TrackerConfig
+
+    birth = TrackerConfig.birth_margin
     p.add_argument("--detect-every", type=int, default=1, metavar="K",
                    help="run the detector on every K-th frame and propagate tracks in between (default 1; "
                         "2 gave 33.2 against 30.6 FPS for 3 persons on 2 AMX cores, bench/README.md)")
@@ -126,6 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the tracker's recovery stage, 1 s, gate 0.4 box heights (off by default: among real "
                         "walkers it hands ids to neighbours): for background-subtraction boxes and sparse scenes "
                         "with pillars, docs/tracking.md")
+
+
+def _run_options(p: argparse.ArgumentParser) -> None:
+    """Frame rate, decoding, threads and the console."""
     p.add_argument("--fps", type=float, help="frame rate of an image folder or camera (timestamps, filter dt)")
     p.add_argument("--prefetch", action="store_true",
                    help="decode video frames on a reader thread ahead of inference (a camera always uses one "
@@ -137,6 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="detect the next frame on a worker thread while this frame's persons are estimated (no "
                         "added latency; wins on a busy CPU, bench/README.md)")
     p.add_argument("--quiet", action="store_true", help="no progress line and no summary")
+
+
+def _robot_options(p: argparse.ArgumentParser) -> None:
+    """The robot frame: camera mounting, the walking cue and the follow target."""
     robot = p.add_argument_group("robot frame", "each person's position and heading in the robot's frame "
                                  "(REP-103) and the follow target: docs/robot_frame.md")
     robot.add_argument("--camera-info", metavar="FILE",
@@ -159,6 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="distance of the target pose from the person (default 1 m)")
     robot.add_argument("--follow-id", type=int, metavar="N",
                        help="follow this track id (default: the nearest person, kept while its track lives)")
+
+
+def _robot_output_options(p: argparse.ArgumentParser) -> None:
+    """ROS 2 bag, Foxglove live view and MCAP."""
     out = p.add_argument_group("robot outputs", "ROS 2 bag, Foxglove live view and MCAP: docs/robot_outputs.md")
     out.add_argument("--output-bag", metavar="PATH",
                      help="ROS 2 bag (MCAP, zstd): /hoe/detections (vision_msgs), /hoe/annotations (foxglove_msgs), "
@@ -171,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--output-mcap", metavar="PATH", help="the --foxglove channels into an MCAP file")
     out.add_argument("--robot-frame-id", default="base_link", metavar="NAME",
                      help="frame_id of the robot-frame messages in the bag and the 3D scene (default base_link)")
-    return p
+
 
 
 def _robot_writers(args) -> list:
@@ -340,36 +362,17 @@ def _open_input(args):
 
 def _robot_stage(args, source):
     """The robot-frame stage from the geometry flags (None without them); HoeError for incomplete ones."""
-    from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
-    from runtime.robot.depth import DepthConfig
-    from runtime.robot.frame import FollowConfig, RobotFrame
+    from runtime.robot.camera import CameraIntrinsics
+    from runtime.robot.options import RobotOptions, build_robot_stage
 
-    mount_given = args.camera_height is not None or args.camera_pose is not None
+    options = RobotOptions(
+        camera_height=args.camera_height, camera_pitch_deg=args.camera_pitch_deg, camera_yaw_deg=args.camera_yaw_deg,
+        camera_pose=tuple(args.camera_pose) if args.camera_pose is not None else None, follow=args.follow,
+        follow_distance=args.follow_distance, follow_id=args.follow_id,
+        depth_noise=args.depth_noise if args.depth_topic else None, walk_cue=args.walk_cue)
     intrinsics = CameraIntrinsics.from_yaml(args.camera_info) if args.camera_info else source.info.camera_info
-    depth = DepthConfig(noise_k=args.depth_noise) if args.depth_topic else None
-    if intrinsics is None:
-        if mount_given or args.follow or args.follow_id is not None or depth is not None or args.walk_cue:
-            raise HoeError("the robot frame needs the camera's intrinsics: give --camera-info FILE (a camera_info "
-                           "YAML)" + (" or --camera-info-topic" if args.bag else ""))
-        return None
-    if args.camera_height is not None and args.camera_pose is not None:
-        raise UsageError("give either --camera-height/--camera-pitch-deg/--camera-yaw-deg or --camera-pose, not both")
-    if args.camera_pose is not None:
-        if len(args.camera_pose) != 6:
-            raise UsageError(f"--camera-pose takes 6 values (X Y Z ROLL PITCH YAW), got {len(args.camera_pose)}")
-        x, y, z, roll, pitch, yaw = args.camera_pose
-        if not z > 0:
-            raise UsageError(f"--camera-pose: the camera height Z must be above the ground (> 0 m), got {z}")
-        mount = CameraMount((x, y, z), *(math.radians(a) for a in (roll, pitch, yaw)))
-    elif args.camera_height is not None:
-        mount = CameraMount.from_height_pitch(args.camera_height, args.camera_pitch_deg, args.camera_yaw_deg)
-    else:
-        raise HoeError("the robot frame needs the camera's mounting: give --camera-height M (and --camera-pitch-deg, "
-                       "--camera-yaw-deg) or --camera-pose X Y Z ROLL PITCH YAW")
-    follow = FollowConfig(mode=args.follow, distance_m=args.follow_distance, target_id=args.follow_id)
-    if args.follow_id is not None and args.follow is None:
-        raise UsageError("--follow-id needs --follow behind|front")
-    return RobotFrame(CameraGeometry(intrinsics, mount), follow, depth)
+    hint = "--camera-info FILE (a camera_info YAML)" + (" or --camera-info-topic" if args.bag else "")
+    return build_robot_stage(options, intrinsics, hint)
 
 
 def _report(args, pipe, summary, dropped: int | None = None) -> int:
@@ -400,6 +403,9 @@ def private_stdout():
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``hoe-infer``: ``run`` under ``errors.guarded_main`` (one ``error:`` line and its exit code, Ctrl-C and
+    SIGTERM while loading as an interruption), and a reader of ``--output-json -`` that goes away (``head``) as a
+    quiet end."""
     args = build_parser().parse_args(argv)
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # FFmpeg's own decoder chatter off (quiet)
     # an image file may claim any size in its header: refuse decoding more than this many pixels
@@ -407,17 +413,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="warning: %(message)s", stream=sys.stderr)
     json_stream = private_stdout() if args.output_json == "-" else None
     try:
-        with sigterm_as_interrupt():  # SIGTERM while loading is Ctrl-C too (the frame loop has its own handler)
-            return run(args, json_stream)
-    except UsageError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except HoeError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_ERROR
-    except KeyboardInterrupt:  # during model loading, before the loop
-        print("interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return guarded_main(lambda _: run(args, json_stream))
     except BrokenPipeError:  # --output-json - piped into e.g. head: stop quietly
         if json_stream is not None:  # nothing more can reach the reader; keep interpreter exit quiet
             devnull = os.open(os.devnull, os.O_WRONLY)

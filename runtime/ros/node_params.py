@@ -3,9 +3,9 @@
 A parameter is declared with its type (``rclpy``'s ``ParameterDescriptor``, no dynamic typing), so a value of
 another type (``-p threads:=two``) is refused by rclpy; ``read_parameters`` turns that into one line naming
 the parameter. Values are checked where ``hoe-infer`` checks them, never here a second time:
-``PipelineConfig.__post_init__`` (runtime/pipeline.py) for the pipeline's settings and ``cli._robot_stage``
-(runtime/cli.py) for the camera geometry and the follow target; their messages name the CLI flag
-(``--camera-pose``), which ``param_message`` rewrites to the parameter's name (``camera_pose``).
+``PipelineConfig.__post_init__`` (runtime/pipeline.py) for the pipeline's settings and
+``build_robot_stage`` (runtime/robot/options.py) for the camera geometry and the follow target; their messages
+name the CLI flag (``--camera-pose``), which ``param_message`` rewrites to the parameter's name (``camera_pose``).
 
 ROS parameters have no "unset": where ``hoe-infer`` leaves an option out, the parameter's "not given" value is
 the one that cannot be a valid setting (``threads`` 0, ``max_crops`` 0, ``camera_height`` 0.0,
@@ -19,11 +19,11 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 from runtime.engine import DEVICES
 from runtime.errors import HoeError
 from runtime.hoe import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL
+from runtime.robot.options import RobotOptions, build_robot_stage
 from runtime.track import RECOVERY_ON
 
 # name: (default, description). The type is the default's (bool, int, float, str, list of float).
@@ -84,7 +84,7 @@ class NodeSettings:
     people: object  # a detector file or an ExternalBoxes
     device: str
     config: object  # PipelineConfig
-    robot_args: SimpleNamespace  # the hoe-infer-shaped namespace cli._robot_stage reads
+    robot: RobotOptions  # the camera geometry, follow target, depth and walking cue settings
     image_transport: str
     queue_depth: int
     use_depth: bool
@@ -94,7 +94,7 @@ class NodeSettings:
 
     @property
     def mount_given(self) -> bool:
-        return self.robot_args.camera_height is not None or self.robot_args.camera_pose is not None
+        return self.robot.mount_given
 
 
 def param_message(text: str) -> str:
@@ -216,36 +216,32 @@ def read_parameters(node) -> NodeSettings:
             people = ExternalBoxes(v["boxes_file"])
         except HoeError as e:
             raise HoeError(f"parameter boxes_file: {e}") from None
-    robot_args = SimpleNamespace(
-        camera_info=v["camera_info_file"] or None, camera_height=v["camera_height"] or None,
-        camera_pitch_deg=v["camera_pitch_deg"], camera_yaw_deg=v["camera_yaw_deg"],
-        camera_pose=v["camera_pose"] or None, follow=v["follow"] or None, follow_distance=v["follow_distance"],
-        follow_id=v["follow_id"] or None, depth_noise=v["depth_noise"], depth_topic="depth" if v["use_depth"] else None,
-        walk_cue=v["walk_cue"], bag=None)
+    robot = RobotOptions(
+        camera_height=v["camera_height"] or None, camera_pitch_deg=v["camera_pitch_deg"],
+        camera_yaw_deg=v["camera_yaw_deg"], camera_pose=tuple(v["camera_pose"]) or None, follow=v["follow"] or None,
+        follow_distance=v["follow_distance"], follow_id=v["follow_id"] or None,
+        depth_noise=v["depth_noise"] if v["use_depth"] else None, walk_cue=v["walk_cue"])
     if v["use_odom"] and not v["walk_cue"]:
         raise HoeError("parameter use_odom is read for the walking cue: add -p walk_cue:=true")
-    if robot_args.camera_height is not None and robot_args.camera_height < 0:
-        raise HoeError(f"parameter camera_height must be above the ground (> 0 m), got {robot_args.camera_height}")
-    return NodeSettings(model=v["model"], people=people, device=v["device"], config=config, robot_args=robot_args,
+    if robot.camera_height is not None and robot.camera_height < 0:
+        raise HoeError(f"parameter camera_height must be above the ground (> 0 m), got {robot.camera_height}")
+    return NodeSettings(model=v["model"], people=people, device=v["device"], config=config, robot=robot,
                         image_transport=v["image_transport"], queue_depth=v["queue_depth"],
                         use_depth=v["use_depth"], camera_info_file=v["camera_info_file"],
                         robot_frame_id=v["robot_frame_id"], values=v)
 
 
 def robot_stage(settings: NodeSettings, intrinsics):
-    """The robot-frame stage for these intrinsics (``cli._robot_stage``'s rules), or None without a mount;
+    """The robot-frame stage for these intrinsics (``build_robot_stage``'s rules), or None without a mount;
     HoeError with the parameter's name."""
-    from runtime.cli import _robot_stage
-
-    args = settings.robot_args
+    options = settings.robot
     if not settings.mount_given:
-        if args.follow or args.follow_id is not None or args.depth_topic or args.walk_cue:
+        if options.follow or options.follow_id is not None or options.depth_noise is not None or options.walk_cue:
             raise HoeError("parameters follow, follow_id, use_depth and walk_cue need the camera's mounting: give "
                            "camera_height (and camera_pitch_deg, camera_yaw_deg) or camera_pose")
         return None
-    source = SimpleNamespace(info=SimpleNamespace(camera_info=intrinsics))
     try:
-        return _robot_stage(SimpleNamespace(**{**vars(args), "camera_info": None}), source)
+        return build_robot_stage(options, intrinsics)
     except HoeError as e:
         raise HoeError(f"parameter refused: {param_message(str(e))}") from None
 
