@@ -89,12 +89,9 @@ def _model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", choices=DEVICES, default=device_default,
                    help="auto (default; the environment variable PARTHOE_DEVICE sets another): the fastest "
                         "(file, engine) among --model and the variants export.to_onnx wrote beside it that passed "
-                        "its fidelity check (--check-data), probed once per machine and cached, said in one line. "
-                        "Fastest measured, ViT-S a crop: AMX Xeon (2 cores): the --int8-static file on openvino, "
-                        "13.9 ms (4.9x PyTorch eager); AVX2 x86 (2 Zen 3 cores): int8 on cpu, 58.7 ms (2.1x) for "
-                        "the --int8 file, which saturates there: the faithful one is --int8-7bit, about 0.95x its "
-                        "speed; OpenVINO int8 is slower than onnxruntime fp32 there. Or name one: cpu / cuda "
-                        "(onnxruntime), openvino / openvino-f32 (optional extra). docs/cpu_paths.md")
+                        "its fidelity check, probed once per machine and cached, said in one line. Or name one: "
+                        "cpu / cuda (onnxruntime), openvino / openvino-f32 (optional extra). Which is fastest on "
+                        "which CPU: docs/cpu_paths.md")
     p.add_argument("--output-json", metavar="PATH|-", help="JSON lines, one object per frame ('-' = stdout)")
     p.add_argument("--output-video", metavar="PATH",
                    help="annotated video: a fragmented MP4 (mp4v; name it .mp4, .m4v or .mov), readable however the "
@@ -108,14 +105,14 @@ def _schedule_options(p: argparse.ArgumentParser) -> None:
 
     birth = TrackerConfig.birth_margin
     p.add_argument("--detect-every", type=int, default=1, metavar="K",
-                   help="run the detector on every K-th frame and propagate tracks in between (default 1; "
-                        "2 gave 33.2 against 30.6 FPS for 3 persons on 2 AMX cores, bench/README.md)")
+                   help="run the detector on every K-th frame and propagate tracks in between (default 1; what "
+                        "it saves: bench/README.md)")
     p.add_argument("--max-crops", type=int, metavar="N",
                    help="HOE budget: at most N persons estimated per frame, round-robin (default: all)")
     p.add_argument("--hoe-schedule", default=DEFAULT_HOE_SCHEDULE, metavar="S",
                    help=f"which persons get HOE on a frame (default {DEFAULT_HOE_SCHEDULE}: every person, every "
-                        "frame); every:K (each person on every K-th frame: every:3 costs 0.6 deg MAE overall for "
-                        "a third of the crops, but lags fast turns), rr:N, uncertain:N or follow:N (the followed "
+                        "frame); every:K (each person on every K-th frame: a third of the crops for every:3, but it "
+                        "lags fast turns), rr:N, uncertain:N or follow:N (the followed "
                         "person every frame, N others round-robin); the rest are predicted by their filter "
                         "(bench/README.md, section HOE rate)")
     p.add_argument("--target-fps", type=float, metavar="N",

@@ -191,10 +191,18 @@ def test_hoe_infer_help_names_every_detector_kind_and_the_birth_score():
     assert all(k in helps["detector"] for k in ("YOLOX", "ultralytics", "RTMDet"))
     birth = 0.5 + TrackerConfig.birth_margin
     assert f"{birth:g}" in helps["score_thr"] % {}
-    assert "+24" not in helps["detect_every"]
-    readme = (REPO / "bench" / "README.md").read_text(encoding="utf-8")
-    for figure in re.findall(r"\d+\.\d+", helps["detect_every"] % {}):
-        assert figure in readme, f"--detect-every cites {figure}, which bench/README.md does not hold"
+
+
+def test_hoe_infer_help_holds_no_benchmark_figures():
+    """Figures live in bench/README.md's tables (one source): an option's help says what it does and points there.
+    A measured figure is a decimal number with a unit (ms, FPS, deg, x eager)."""
+    from runtime.cli import build_parser
+
+    figure = re.compile(r"\d+\.\d+ ?(ms|FPS|deg|x\b)")
+    for action in build_parser()._actions:
+        text = (action.help or "") % {"default": action.default, "prog": "hoe-infer"}
+        assert not figure.search(text), (action.dest, figure.search(text).group(0))
+    assert figure.search("13.9 ms a crop") and figure.search("every:3 costs 0.6 deg") and figure.search("4.9x eager")
 
 
 def test_robot_option_defaults_are_the_stage_defaults():
