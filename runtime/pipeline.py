@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.detect.load import load_detector
+from runtime.detect.load import check_detector_file, load_detector
 from runtime.errors import HoeError
 from runtime.hoe.crop import cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
@@ -153,6 +153,8 @@ class Pipeline:
         self.config = config or PipelineConfig()
         c = self.config
         self.device = device
+        if isinstance(detector, (str, Path)):
+            check_detector_file(detector)  # both files' kinds before either engine opens (or probes) one
         if isinstance(hoe_model, (str, Path)):
             hoe_model = HoeEstimator(hoe_model, device=device, shared_pool=c.shared_pool,
                                      warn_untrained=warn_untrained, threads=c.threads, max_batch=c.max_batch)

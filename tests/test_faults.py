@@ -146,7 +146,7 @@ def test_broken_model_files_are_one_line(kind, small_video, hoe_model_tiny, tmp_
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == EXIT_ERROR
     (line,) = error_lines(proc.stderr)
-    assert str(path) in line and ("directory" in line if kind == "directory" else "could not be opened" in line)
+    assert str(path) in line and ("directory" in line if kind == "directory" else "is not an ONNX" in line)
     assert not (tmp_path / "o.jsonl").exists()
 
 

@@ -27,11 +27,11 @@ from runtime.detect.base import PersonDetector
 from runtime.detect.rtmdet import RtmdetDetector, is_mmdeploy_end2end
 from runtime.detect.ultralytics import UltralyticsDetector, is_ultralytics
 from runtime.detect.yolox import YoloxDetector, num_anchors
-from runtime.engine import Session, make_session
+from runtime.engine import Session, check_onnx_file, make_session, read_metadata
 from runtime.errors import HoeError
 from runtime.types import IoInfo
 
-__all__ = ["KNOWN_KINDS", "detector_kind", "load_detector"]
+__all__ = ["KNOWN_KINDS", "check_detector_file", "detector_kind", "load_detector"]
 
 KNOWN_KINDS = ("YOLOX (official release .onnx, output [1,N,85])",
                "ultralytics YOLO detect (yolo export format=onnx, with or without nms=True)",
@@ -43,14 +43,26 @@ def load_detector(path, score_thr: float = 0.3, nms_thr: float = 0.45, device: s
     """The detector for a detector file, opened on ``device``: its kind is recognised from the file (module
     docstring), or the file is refused with a HoeError saying what it is and which kinds are known."""
     path = Path(path)
-    if not path.is_file() and not path.is_dir():
-        raise HoeError(f"detector model not found: {path} (expected one of: {'; '.join(KNOWN_KINDS)})")
+    check_detector_file(path)
     session = make_session(path, device, shared_pool=shared_pool, threads=threads)
     kind = detector_kind(session, path)
     cls = {"ultralytics": UltralyticsDetector, "rtmdet": RtmdetDetector}.get(kind)
     if cls is not None:
         return cls(path, score_thr=score_thr, nms_thr=nms_thr, session=session)
     return YoloxDetector(path, score_thr=score_thr, nms_thr=nms_thr, session=session)
+
+
+def check_detector_file(path) -> None:
+    """Refuse, before any engine sees it, a detector path that is missing, not an ONNX file, or a Part-HOE
+    model (its metadata says so): one HoeError line each."""
+    path = Path(path)
+    if not path.is_file() and not path.is_dir():
+        raise HoeError(f"detector model not found: {path} (expected one of: {'; '.join(KNOWN_KINDS)})")
+    if path.is_file():
+        check_onnx_file(path, "person detector")
+        if is_part_hoe(read_metadata(path)):
+            raise HoeError(f"{path} is a Part-HOE orientation model (model_kind=part-hoe), not a person detector; "
+                           f"pass it as --model, and a detector as --detector (known kinds: {'; '.join(KNOWN_KINDS)})")
 
 
 def detector_kind(session: Session, path) -> str:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import mmap
 from pathlib import Path
 
+from runtime.errors import HoeError
+
 
 def _varint(buf, pos: int) -> tuple[int, int]:
     shift = value = 0
@@ -63,3 +65,33 @@ def read_metadata(path: str | Path) -> dict[str, str]:
             return props
     except (OSError, ValueError, IndexError):
         return {}
+
+
+def onnx_problem(path: str | Path) -> str | None:
+    """None when ``path`` holds an ONNX model (a ModelProto with an ``ir_version``, field 1, and a ``graph``,
+    field 7, and nothing a protobuf parser would refuse at the top level), else what it is instead, in a few
+    words. Reads the top level only: no engine sees the file, so nothing an engine prints reaches the user."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+            if not head:
+                return "an empty file"
+            if head.lstrip()[:1] in (b"<", b"{", b"#") or head[:2] == b"PK":
+                kind = {b"<": "XML or HTML", b"{": "JSON", b"#": "text"}.get(head.lstrip()[:1], "a zip archive")
+                return f"{kind}, not an ONNX protobuf"
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+                seen = {(num, wire) for num, wire, _ in _fields(buf, 0, len(buf))}
+    except OSError as e:
+        return f"unreadable ({e.strerror or e})"
+    except (ValueError, IndexError):
+        return "not an ONNX protobuf"
+    if (1, 0) not in seen or (7, 2) not in seen:
+        return "a protobuf without an ONNX model's ir_version and graph"
+    return None
+
+
+def check_onnx_file(path: str | Path, what: str = "model") -> None:
+    """Raise a one-line HoeError when ``path`` is not an ONNX model file (``onnx_problem``)."""
+    problem = onnx_problem(path)
+    if problem:
+        raise HoeError(f"{path} is not an ONNX {what} ({problem}); give the .onnx file itself")

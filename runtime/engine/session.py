@@ -33,6 +33,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import onnxruntime as ort
 
+from runtime.engine.onnx_file import check_onnx_file
 from runtime.errors import HoeError, first_line
 from runtime.types import IoInfo
 
@@ -204,6 +205,7 @@ def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = Fals
         raise HoeError(f"{path} is a directory; give the path of an .onnx model file")
     if not path.is_file():
         raise HoeError(f"model not found: {path}")
+    check_onnx_file(path)  # before any engine: OpenVINO's parsers print their own errors on stderr
     if device == "auto":
         from runtime.engine.auto import resolve
 

@@ -30,7 +30,7 @@ from runtime.contract import (
     ModelMeta,
     parse_meta,
 )
-from runtime.engine import Session, make_session
+from runtime.engine import Session, check_onnx_file, make_session, read_metadata
 from runtime.errors import HoeError
 from runtime.hoe.crop import CropBatch, Normalizer, crop_batch
 from runtime.types import Estimate
@@ -100,7 +100,12 @@ class HoeEstimator:
             raise HoeError(f"max_batch must be >= 1 (or None), got {max_batch}")
         self.max_batch = max_batch
         self.path = Path(model_path)
-        self.session = session or make_session(self.path, device, shared_pool=shared_pool, **session_kw)
+        if session is None:  # the file's kind and role before any engine sees it (docs/cpu_paths.md, bad input)
+            if self.path.is_file():
+                check_onnx_file(self.path, "Part-HOE model")
+                parse_meta(read_metadata(self.path), self.path)
+            session = make_session(self.path, device, shared_pool=shared_pool, **session_kw)
+        self.session = session
         self.meta = parse_meta(self.session.metadata(), self.path)
         self._check_io()
         self.normalizer = Normalizer(self.meta.mean, self.meta.std, self.meta.color_order)

@@ -3,6 +3,7 @@ because onnxruntime's global pool cannot be undone inside one process)."""
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -36,7 +37,9 @@ def test_device_errors():
     import onnxruntime as ort
     if "CUDAExecutionProvider" not in ort.get_available_providers():
         with pytest.raises(HoeError, match="no CUDA provider"):
-            make_session(__file__, device="cuda")
+            make_session(Path(__file__).parents[2] / "models" / "demo_tiny.onnx", device="cuda")
+    with pytest.raises(HoeError, match="test_session.py is not an ONNX model"):
+        make_session(__file__)
 
 
 def test_openvino_device_matches_onnxruntime(tmp_path):

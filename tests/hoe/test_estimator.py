@@ -123,7 +123,7 @@ def test_estimator_refuses_wrong_models(tmp_path, tiny_model):
         HoeEstimator(tmp_path / "absent.onnx")
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"\x00not onnx")
-    with pytest.raises(HoeError, match="could not be opened as an ONNX model"):
+    with pytest.raises(HoeError, match="junk.onnx is not an ONNX Part-HOE model"):
         HoeEstimator(junk)
 
 
