@@ -252,7 +252,12 @@ class AnnotatedVideoWriter:
             return
         if (image_bgr.shape[1], image_bgr.shape[0]) != self.size:
             image_bgr = cv2.resize(image_bgr, self.size, interpolation=cv2.INTER_AREA)
-        picture = self._av_frame.from_ndarray(np.ascontiguousarray(image_bgr), format="bgr24")
+        # BGR -> YUV 4:2:0 by OpenCV (BT.601; 0.2 ms at 480 x 360, swscale's in PyAV 1.0 ms), which needs even
+        # sides; an odd-sized frame goes through swscale
+        if self.size[0] % 2 == 0 and self.size[1] % 2 == 0:
+            picture = self._av_frame.from_ndarray(cv2.cvtColor(image_bgr, cv2.COLOR_BGR2YUV_I420), format="yuv420p")
+        else:
+            picture = self._av_frame.from_ndarray(np.ascontiguousarray(image_bgr), format="bgr24")
         picture.pts = self.frames
         try:
             self._mux(self._stream.encode(picture))
