@@ -131,7 +131,8 @@ class JsonLinesWriter:
 class _CheckedFile:
     """The video file as PyAV sees it (it calls ``write``, ``seek``, ``tell``): Python's own unbuffered writes,
     each retried until every byte is down, so a refused write (a full disk, a file-size limit) is an OSError
-    here whatever FFmpeg then does with it (it returns no error from its trailer), kept in ``error``."""
+    here whatever FFmpeg then does with it (PyAV's ``close()`` reports none for the closing index), kept in
+    ``error``."""
 
     def __init__(self, path: Path):
         self._f = open(path, "wb", buffering=0)  # noqa: SIM115 (closed by close())
