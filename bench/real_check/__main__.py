@@ -130,9 +130,11 @@ def main(argv=None) -> int:
               f"walking direction from {source_name})")
     print(f"steady walkers: {rule}; {got.frames} frames, {persons:.1f} persons a frame")
     print(text)
-    print(f"time per frame: {base_ms:.1f} ms without the pose reference" +
-          (f", {pose_ms:.1f} ms with it (BlazePose {pose.version}, {1e3 * pose.seconds / max(len(poses), 1):.1f} "
-           f"ms a crop inside it)" if pose else ""))
+    n = max(got.frames, 1)
+    cpu_ms = 1e3 * (got.pipeline_cpu_s + ref_s) / n
+    print(f"time per frame: {base_ms:.1f} ms without the pose reference ({cpu_ms:.1f} ms CPU)" +
+          (f", {pose_ms:.1f} ms with it ({cpu_ms + 1e3 * (got.crop_s + pose.cpu_s) / n:.1f} ms CPU; BlazePose "
+           f"{pose.version}, {1e3 * pose.seconds / max(len(poses), 1):.1f} ms a crop inside it)" if pose else ""))
     if args.markdown:
         with open(args.markdown, "w", encoding="utf-8") as f:
             f.write(text + "\n")

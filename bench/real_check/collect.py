@@ -27,8 +27,9 @@ class Collected:
     odometry: bool = False  # ground positions put into the odometry frame
     frames: int = 0
     fps: float = 10.0
-    pipeline_s: float = 0.0  # the pipeline and this bookkeeping, the pose crops excluded
-    crop_s: float = 0.0  # cutting the pose crops
+    pipeline_s: float = 0.0  # the pipeline and this bookkeeping, the pose crops excluded (wall)
+    pipeline_cpu_s: float = 0.0  # the same, this process's CPU time (all its threads)
+    crop_s: float = 0.0  # cutting the pose crops (wall; about the same in CPU time: one thread)
 
 
 def collect(source, pipe: Pipeline, pose: PoseReference | None, max_frames: int | None = None) -> Collected:
@@ -37,7 +38,7 @@ def collect(source, pipe: Pipeline, pose: PoseReference | None, max_frames: int 
     for frame in source:
         if max_frames is not None and out.frames >= max_frames:
             break
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = pipe.process(frame)
         hw = frame.image.shape[:2]
         persons = result.persons
@@ -70,6 +71,7 @@ def collect(source, pipe: Pipeline, pose: PoseReference | None, max_frames: int 
                 point = TrackPoint((0.5 * (p.box[0] + p.box[2]), float(p.box[3])), box_h)
             out.tracks.setdefault(p.id, {})[frame.index] = point
         out.pipeline_s += time.perf_counter() - t0
+        out.pipeline_cpu_s += time.process_time() - c0
         if pose is not None:
             t1 = time.perf_counter()
             crops = [pose_crop(frame.image, p.box) for p in seen]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import resource
 import subprocess
 import tempfile
 import time
@@ -86,6 +87,7 @@ class PoseReference:
         self.headings: dict = {}
         self.seconds = 0.0  # inside BlazePose (the worker's process calls)
         self.wall_s = 0.0  # the worker calls, start-up included
+        self.cpu_s = 0.0  # the worker processes' CPU time (user + system), start-up included
         self.version = ""
 
     def add(self, key, crop_rgb: np.ndarray) -> None:
@@ -100,7 +102,7 @@ class PoseReference:
         return self.headings
 
     def _run(self) -> None:
-        t0 = time.perf_counter()
+        t0, r0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
         with tempfile.TemporaryDirectory() as tmp:
             src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
             np.savez(src, pixels=np.concatenate([c.ravel() for c in self._crops]),
@@ -118,3 +120,5 @@ class PoseReference:
             self.headings[key] = torso_heading(w)
         self._keys, self._crops = [], []
         self.wall_s += time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        self.cpu_s += (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
