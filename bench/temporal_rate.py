@@ -110,6 +110,28 @@ def rate_table(clips: list[tuple[str, Path, dict]], kind: str = DEFAULT_TEMPORAL
     return results
 
 
+CADENCE_SCHEDULES = ("all", "every:2", "every:3", "every:4")
+
+
+def cadence_by_phase(clips: list[tuple[str, Path, dict]], kind: str = DEFAULT_TEMPORAL,
+                     schedules=CADENCE_SCHEDULES) -> dict:
+    """Per phase kind, the smoothed heading's MAE under each fixed cadence, each clip's person alone (its own
+    crowd of one: the schedule's stagger is its own); ``phase_mae_table``'s layout with one column per
+    schedule and the raw estimate of every frame as ``raw``."""
+    from runtime.metrics import phase_mae_table
+
+    phases, gts, cols = [], [], {"raw": [], **{s: [] for s in schedules}}
+    for i, schedule in enumerate(schedules):
+        for _name, clip, rec in clips:
+            frames = scored_frames(clip, rec, replay_crowd([rec], kind, schedule)[0])
+            if i == 0:
+                phases += [f[0] for f in frames]
+                gts += [f[1] for f in frames]
+                cols["raw"] += [f[2] for f in frames]
+            cols[schedule] += [f[4] for f in frames]
+    return phase_mae_table(phases, gts, cols)
+
+
 def measure_fps(model: Path, video: Path, boxes: Path, frames: int, schedules, kind: str = DEFAULT_TEMPORAL) -> dict:
     """Frames per second of the real pipeline per schedule (module docstring, step 2)."""
     from runtime.detect.boxes import ExternalBoxes
@@ -162,6 +184,9 @@ def main(argv=None) -> int:
     ap = CommandParser(prog="python -m bench.temporal_rate", description=__doc__.split("\n")[0])
     ap.add_argument("--model", type=Path, help="the model whose recorded outputs the MAE part replays")
     ap.add_argument("--clips", type=Path, default=Path(".cache/bench_temporal"))
+    ap.add_argument("--world", choices=("clips", "motion"), default="clips",
+                    help="clips: the crowd of bench.temporal's six held-out clips; motion: each fixed cadence per "
+                         "phase kind on bench/worlds/motion_clips.py's report set (seeds 100-149)")
     ap.add_argument("--fps-model", type=Path, help="the FPS part: this model on --video with --boxes")
     ap.add_argument("--fps-config", default="vits", help="--fps-model's configuration, for PyTorch eager")
     ap.add_argument("--video", type=Path)
@@ -170,7 +195,14 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     report: dict = {}
-    if args.model:
+    if args.model and args.world == "motion":
+        from bench.temporal import motion_dirs
+        from runtime.metrics import format_phase_table
+
+        clips = [(n, c, record(c, args.model)) for n, c in motion_dirs(args.clips, range(100, 150), False, False)]
+        report["cadence"] = cadence_by_phase(clips)
+        print(format_phase_table(report["cadence"]))
+    elif args.model:
         clips = [(n, c, record(c, args.model)) for n, c in clip_dirs(args.clips, DEFAULT_SEEDS, False)]
         report["mae"] = rate_table(clips)
         print("| schedule | crops a tick (6 persons) | share of person-frames with HOE | MAE all (deg) | target | "
