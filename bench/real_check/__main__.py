@@ -12,7 +12,7 @@ from bench.real_check import pose as pose_ref
 from bench.real_check.collect import collect
 from bench.real_check.report import Comparison, plot, table
 from bench.real_check.walking import WalkSettings, walking_references
-from runtime.errors import CommandParser, HoeError, UsageError, guarded_main
+from runtime.errors import EXIT_BROKEN, EXIT_INTERRUPTED, CommandParser, HoeError, UsageError, guarded_main
 from runtime.pipeline import Pipeline, PipelineConfig
 
 DEFAULTS = WalkSettings()
@@ -102,6 +102,9 @@ def main(argv=None) -> int:
             print(f"note: no pose reference (no mediapipe environment at {pose_ref.PYTHON}; "
                   "bash bench/real_check/setup_pose_env.sh)", file=sys.stderr)
         got = collect(source, pipe, pose, args.max_frames)
+    if got.stopped:
+        print(f"note: stopped after {got.frames} frames ({got.stopped}): the figures are those frames'",
+              file=sys.stderr)
     if args.odom_topic and not got.odometry:
         print("note: no odometry was read: positions in the robot frame (right for a still camera only)",
               file=sys.stderr)
@@ -143,7 +146,7 @@ def main(argv=None) -> int:
              f"{args.model} on {args.video or args.bag}: walking direction from {source_name}")
     if args.json:
         _write_rows(args.json, got, walk, poses)
-    return 0
+    return 0 if not got.stopped else EXIT_INTERRUPTED if got.stopped == "interrupted" else EXIT_BROKEN
 
 
 def _median(e) -> float:

@@ -10,6 +10,7 @@ import numpy as np
 
 from bench.real_check.pose import PoseReference, pose_crop
 from bench.real_check.walking import TrackPoint
+from runtime.io.sources import StreamBrokenError
 from runtime.pipeline import Pipeline
 
 
@@ -30,11 +31,23 @@ class Collected:
     pipeline_s: float = 0.0  # the pipeline and this bookkeeping, the pose crops excluded (wall)
     pipeline_cpu_s: float = 0.0  # the same, this process's CPU time (all its threads)
     crop_s: float = 0.0  # cutting the pose crops (wall; about the same in CPU time: one thread)
+    stopped: str | None = None  # why the pass ended before the source did ("interrupted", or the stream's error)
 
 
 def collect(source, pipe: Pipeline, pose: PoseReference | None, max_frames: int | None = None) -> Collected:
-    """Run ``pipe`` over ``source``'s frames (a ``runtime.io.sources`` source, open), at most ``max_frames``."""
+    """Run ``pipe`` over ``source``'s frames (a ``runtime.io.sources`` source, open), at most ``max_frames``. Ctrl-C
+    or a stream that breaks mid-way ends the pass with what was finished (``stopped`` says why)."""
     out = Collected(ground=pipe.robot is not None, fps=pipe.config.fps)
+    try:
+        _run(source, pipe, pose, max_frames, out)
+    except KeyboardInterrupt:
+        out.stopped = "interrupted"
+    except StreamBrokenError as e:
+        out.stopped = str(e)
+    return out
+
+
+def _run(source, pipe: Pipeline, pose: PoseReference | None, max_frames: int | None, out: Collected) -> None:
     for frame in source:
         if max_frames is not None and out.frames >= max_frames:
             break
@@ -79,4 +92,3 @@ def collect(source, pipe: Pipeline, pose: PoseReference | None, max_frames: int 
             for p, crop in zip(seen, crops):
                 pose.add((frame.index, p.id), crop)  # every CHUNK crops, a worker call (timed by pose.wall_s)
         out.frames += 1
-    return out

@@ -265,3 +265,26 @@ def test_odometry_keeps_a_turning_robot_from_making_walkers(tmp_path, hoe_model_
     else:  # walking left (+y) at 1 m/s across the view (heading 90), the robot turning with them
         assert len(with_odom) >= 8 and all(abs(wrapped(d, 90.0)) < 20.0 for d in with_odom.values()), with_odom
         assert without == {}  # seen from the turning robot they barely move (1.0 - 1.2 m/s across)
+
+
+@pytest.mark.parametrize("stop", ["interrupt", "broken"])
+def test_a_pass_that_stops_mid_way_keeps_its_finished_frames(tmp_path, hoe_model_tiny, stop):
+    from bench.real_check.collect import collect
+    from runtime.detect.boxes import ExternalBoxes
+    from runtime.io.sources import StreamBrokenError
+    from runtime.pipeline import Pipeline, PipelineConfig
+    from runtime.types import Frame
+    from tests.conftest import small_video_frame
+
+    def frames():
+        for i in range(12):
+            yield Frame(small_video_frame(i), i, i / 10.0)
+        if stop == "interrupt":
+            raise KeyboardInterrupt
+        raise StreamBrokenError("the stream broke at frame 12", frame_index=12)
+
+    boxes = write_small_video_boxes(tmp_path / "b.jsonl", SMALL_VIDEO_FRAMES)
+    pipe = Pipeline(hoe_model_tiny, ExternalBoxes(boxes), config=PipelineConfig(fps=10.0), warn_untrained=False)
+    got = collect(frames(), pipe, None)
+    assert got.frames == 12 and len(got.raw) >= 10
+    assert got.stopped == ("interrupted" if stop == "interrupt" else "the stream broke at frame 12")
