@@ -42,7 +42,6 @@ CHANGES = (
     ("score fusion, gate 0.2", {"fuse_score": True, "match_iou": 0.2}),
     ("part-aware similarity + completion", {"part_aware": True}),
     ("motion-consistent recovery", {"recover_motion": True}),
-    ("unreliable tracks: no low-score revival, shorter life", {"reliable_rate": 0.8}),
 )
 
 

@@ -27,7 +27,7 @@ from runtime.track.tracker import Tracker
 from runtime.types import Detections, Track
 
 BEFORE = {"min_hits": 1, "birth_margin": 0.0, "match_iou": 0.3, "fuse_score": False, "part_aware": False,
-          "recover_motion": False, "reliable_rate": 0.0, "max_misses": 30, "recover_dist": 0.5,
+          "recover_motion": False, "max_misses": 30, "recover_dist": 0.5,
           "recover_max_misses": 10, "max_shrink": 0.0}
 FPS = 10.0
 

@@ -103,20 +103,6 @@ class BoxKalmanBank:
         self.x[rows] = x + np.einsum("nij,nj->ni", K, y)
         self.P[rows] = P - K @ S @ gain_t
 
-    def set_row(self, row: int, x, P) -> None:
-        self.x[row], self.P[row] = x, P
-
-    @staticmethod
-    def replay(x, P, boxes) -> tuple[np.ndarray, np.ndarray]:
-        """(x, P) of one filter started at (``x``, ``P``) after one predict + update per box of ``boxes``
-        ((k, 4) xyxy, one per frame): OC-SORT's re-update along a virtual path after a gap."""
-        bank = BoxKalmanBank()
-        bank.x, bank.P = np.array(x, dtype=np.float64)[None], np.array(P, dtype=np.float64)[None]
-        for b in np.asarray(boxes, dtype=np.float64).reshape(-1, 4):
-            bank.predict()
-            bank.update([0], b[None])
-        return bank.x[0], bank.P[0]
-
     def boxes(self) -> np.ndarray:
         """(N, 4) float32 xyxy of the current states."""
         return xyah_to_box(self.x) if len(self.x) else np.zeros((0, 4), np.float32)

@@ -167,25 +167,6 @@ def recovery_cost(last, dets, pred=None, min_iou: float = 0.3, max_dist: float =
     return np.where(ok, dist, INFEASIBLE), hyp
 
 
-def direction_consistency(prev, last, dets) -> np.ndarray:
-    """(M, K) OC-SORT's direction term ``(pi/2 - dtheta) / pi`` in [-0.5, 0.5]: ``dtheta`` is the angle between
-    a track's observed direction (centre ``prev`` (M, 2) -> ``last`` (M, 2)) and the direction from ``last`` to
-    each detection's centre (``dets`` (K, 4) boxes). 0 for tracks whose ``prev`` is NaN (no direction) and for
-    a detection centred on ``last``."""
-    prev = np.asarray(prev, dtype=np.float64).reshape(-1, 2)
-    last = np.asarray(last, dtype=np.float64).reshape(-1, 2)
-    d = np.asarray(dets, dtype=np.float64).reshape(-1, 4)
-    cd = np.stack([0.5 * (d[:, 0] + d[:, 2]), 0.5 * (d[:, 1] + d[:, 3])], axis=1)
-    u = last - prev
-    un = np.linalg.norm(u, axis=1, keepdims=True)
-    w = cd[None, :, :] - last[:, None, :]
-    wn = np.linalg.norm(w, axis=2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.einsum("mc,mkc->mk", u, w) / (un * wn)
-    term = (0.5 * np.pi - np.arccos(np.clip(cos, -1.0, 1.0))) / np.pi
-    return np.where(np.isfinite(term), term, 0.0)
-
-
 def assign(cost: np.ndarray):
     """Hungarian matching on a cost matrix whose infeasible pairs cost ``INFEASIBLE``: first as many
     acceptable pairs as possible, never a good pair traded for a forced bad one.

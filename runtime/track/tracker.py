@@ -25,8 +25,8 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
    ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost``, so in a contest of more
    tracks than detections a track matched on the frame before keeps its person unless the lost one overlaps
    clearly better (a lost track left where its person was last seen no longer takes a passer-by's box);
-3. low detections against the tracks still unmatched (reliable lost ones too: this re-finds people
-   coming out of an occlusion at a low score), part-aware similarity without fusion, gated at
+3. low detections against the tracks still unmatched (lost ones too, with ``low_lost``: this re-finds
+   people coming out of an occlusion at a low score), part-aware similarity without fusion, gated at
    ``low_match_iou``;
 4. recovery (off by default, ``recover_max_misses`` 0: among real walkers it handed ids to neighbours;
    ``RECOVERY_ON`` for background-subtraction boxes): tracks with an id, still unmatched and unmatched for
@@ -43,8 +43,7 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
    The reported box is the detection itself (the crop follows what the detector saw). Tentative tracks with
    ``min_hits`` hits are confirmed in detection order;
 7. unmatched: tentative -> removed, confirmed -> lost, lost beyond its budget -> removed (``max_misses``
-   frames, fewer for an unreliable track: one matched in under ``reliable_rate`` of its frames, which is
-   what flickering clutter is);
+   frames at 10 fps, scaled to the stream's ``frame_rate``);
 8. high detections still left, scoring at least ``high_thr + birth_margin``, start tentative tracks
    (confirmed at once when ``min_hits`` is 1).
 
@@ -70,7 +69,6 @@ from runtime.track.cost import (
     assign,
     bound_shrink,
     complete,
-    direction_consistency,
     gated_cost,
     part_similarity,
     recovery_cost,
@@ -104,8 +102,6 @@ class TrackerConfig:
     fuse_score: bool = True  # multiply the similarity by the detection score in the first stage
     low_match_iou: float = 0.5  # second stage gate on sim (low-score detections; ByteTrack 0.5)
     low_lost: bool = True  # the second stage also tries lost tracks (ByteTrack: only the tracked ones)
-    reliable_rate: float = 0.8  # a track matched in fewer than this share of its frames up to its last match
-    #   is unreliable (flickering clutter): no low-score revival, and max_misses shrinks by rate / this
     tentative_iou: float = 0.2  # tentative tracks: gate on score * IoU (ByteTrack unconfirmed: 1 - 0.7)
     part_aware: bool = True  # try a detection as the top / bottom / left / right part of a prediction
     part_max: float = 0.8  # a detection is a candidate part when at most this fraction of the height / width
@@ -125,11 +121,6 @@ class TrackerConfig:
     recover_height_ratio: float = 2.0  # recovery: the two heights may differ by at most this factor
     recover_contain: float = 0.7  # recovery: intersection / smaller area that passes the height check
     max_coast: float = 2.0  # a lost track's centre stays within this many heights of its last match
-    direction_weight: float = 0.0  # first stage: weight of the direction-consistency term (OC-SORT: 0.2); 0 = off
-    direction_frames: int = 3  # ... the track's direction: from its matched centre this many frames (at 10 fps)
-    #   before its last one; tracks that moved less than 0.1 box heights over them have no direction
-    reupdate: bool = False  # a track re-found after a gap re-runs its filter along the straight path between
-    #   its last matched box and the new one (OC-SORT's observation-centric re-update)
     max_shrink: float = 0.2  # a full-box match may bring the track's height down to h_pred / (1 + max_shrink) a
     #   frame, no lower: a shorter box is a part (head and shoulders, legs) whose part test failed on width
     #   (issue 26, fifth round; docs/tracking.md, stage 6); 0 = off
@@ -140,7 +131,7 @@ class TrackerConfig:
         if not 0.0 <= self.low_thr <= self.high_thr:
             raise HoeError(f"need 0 <= low_thr <= high_thr, got {self.low_thr}, {self.high_thr}")
         for name in ("match_iou", "low_match_iou", "tentative_iou", "part_iou", "part_weight",
-                     "recover_contain", "birth_margin", "reliable_rate", "direction_weight", "part_crowd_ioa",
+                     "recover_contain", "birth_margin", "part_crowd_ioa",
                      "lost_cost"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise HoeError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -148,8 +139,6 @@ class TrackerConfig:
             raise HoeError(f"part_max must be in (0, 1), got {self.part_max}")
         if self.min_hits < 1:
             raise HoeError(f"min_hits must be >= 1 (1 = an id at the first match), got {self.min_hits}")
-        if self.direction_frames < 1:
-            raise HoeError(f"direction_frames must be >= 1, got {self.direction_frames}")
         if not (math.isfinite(self.max_shrink) and self.max_shrink >= 0):
             raise HoeError(f"max_shrink must be a number >= 0 (0 = off), got {self.max_shrink}")
         if self.max_misses < 0 or self.recover_max_misses < 0:
@@ -185,8 +174,6 @@ class _Record:
     hits: int = 1
     misses: int = 0  # consecutive frames (update or propagate) without a match
     det_index: int = field(default=0, repr=False)  # detection matched this frame (confirmation order)
-    centres: list = field(default_factory=list, repr=False)  # (age, cx, cy) of the last matched full boxes
-    kf_at_match: tuple | None = field(default=None, repr=False)  # (x, P) of the filter right after the last match
 
     @property
     def has_id(self) -> bool:
@@ -232,11 +219,11 @@ class Tracker:
 
         # step 2: high detections against the tracks with an id, part-aware, score-fused
         pool, high = self._match(pool, high, pred, boxes, scores if c.fuse_score else None, c.match_iou,
-                                 matches, direction=c.direction_weight > 0, lost_cost=c.lost_cost)
+                                 matches, lost_cost=c.lost_cost)
         stage_ends = [len(matches)]
         # step 3: low detections against the tracks still unmatched
         second = [i for i in pool if self._tracks[i].state is TrackState.CONFIRMED
-                  or (c.low_lost and self._reliable(self._tracks[i]))]
+                  or c.low_lost]
         rest, _ = self._match(second, low, pred, boxes, None, c.low_match_iou, matches)
         pool = [i for i in pool if i not in second or i in rest]
         stage_ends.append(len(matches))
@@ -277,7 +264,7 @@ class Tracker:
             t.misses += 1
             t.box = pred[i].astype(np.float32)
             t.state = TrackState.LOST
-            if t.misses > self._lost_budget(t):
+            if t.misses > self._lost_budget():
                 dead.add(i)
         self._drop(dead)
         # step 8: births from the high detections left that clear the birth threshold
@@ -294,7 +281,7 @@ class Tracker:
         for i, t in enumerate(self._tracks):
             t.misses += 1
             t.box = pred[i].astype(np.float32)
-            if t.has_id and t.misses > self._lost_budget(t):
+            if t.has_id and t.misses > self._lost_budget():
                 dead.add(i)
         self._drop(dead)
         return self._report()
@@ -337,10 +324,9 @@ class Tracker:
             x[0:2] = centre + off * (limit / dist)
 
     def _match(self, rows: list[int], cols: list[int], pred, boxes, scores, gate: float, matches: list,
-               parts: bool | None = None, direction: bool = False,
-               lost_cost: float = 0.0) -> tuple[list[int], list[int]]:
+               parts: bool | None = None, lost_cost: float = 0.0) -> tuple[list[int], list[int]]:
         """Hungarian between tracks ``rows`` and detections ``cols`` on 1 - sim (times the scores when
-        given), gated; with ``direction`` the cost (not the gate) also gets the direction-consistency term;
+        given), gated; ``lost_cost`` is added to the cost (not the gate) of lost tracks;
         appends to ``matches`` and returns the unmatched (rows, cols)."""
         if not rows or not cols:
             return rows, cols
@@ -356,11 +342,6 @@ class Tracker:
         if scores is not None:
             sim = sim * scores[cols][None, :]
         cost = gated_cost(sim, gate)
-        if direction:
-            prev, last = self._directions(rows)
-            term = direction_consistency(prev, last, boxes[cols])
-            w = c.direction_weight * (scores[cols][None, :] if scores is not None else 1.0)
-            cost = np.where(cost < INFEASIBLE, cost - w * term, INFEASIBLE)
         if lost_cost > 0:  # a lost track pays to take a detection from a track seen on the last frame
             lost = np.array([self._tracks[i].state is TrackState.LOST for i in rows])[:, None]
             cost = np.where(lost & (cost < INFEASIBLE), cost + lost_cost, cost)
@@ -385,47 +366,17 @@ class Tracker:
             out[m] = np.where(owner == i, second, first)
         return out
 
-    def _directions(self, rows: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """(prev (M, 2), last (M, 2)) centres giving each track's observed direction: its last matched centre
-        and the one ``direction_frames`` (at 10 fps) before it, or the oldest kept; prev is NaN for a track
-        with fewer than two matches or that moved less than 0.1 box heights between the two."""
-        c = self.config
-        span = max(1, int(round(c.direction_frames * c.rate_scale)))
-        prev = np.full((len(rows), 2), np.nan)
-        last = np.zeros((len(rows), 2))
-        for k, i in enumerate(rows):
-            t = self._tracks[i]
-            if not t.centres:
-                continue
-            a_last, *xy = t.centres[-1]
-            last[k] = xy
-            older = [e for e in t.centres[:-1] if e[0] <= a_last - span] or t.centres[:1]
-            a_old, *old = older[-1]
-            h = float(t.full_box[3] - t.full_box[1])
-            if a_old < a_last and np.hypot(xy[0] - old[0], xy[1] - old[1]) >= 0.1 * h:
-                prev[k] = old
-        return prev, last
-
     def _correct(self, matches, pred, boxes, scores) -> None:
         if not matches:
             return
         c = self.config
         rows, full = [], []
-        keep = max(2, int(round(c.direction_frames * c.rate_scale)) + 1)
         for i, j, hyp in matches:
             t = self._tracks[i]
             p = pred[i]
-            old_full, gap = t.full_box, t.misses + 1
             t.full_box = complete(boxes[j], hyp, (p[2] - p[0], p[3] - p[1]))
             if hyp == FULL:  # a box much shorter than the prediction is a part that failed its part test
                 t.full_box = bound_shrink(t.full_box, p, c.max_shrink)
-            t.centres = [*t.centres[-(keep - 1):], (t.age, 0.5 * (t.full_box[0] + t.full_box[2]),
-                                                    0.5 * (t.full_box[1] + t.full_box[3]))]
-            if c.reupdate and gap > 1 and t.kf_at_match is not None:  # re-update along the virtual path
-                f = (np.arange(1, gap + 1) / gap)[:, None]
-                x, P = BoxKalmanBank.replay(*t.kf_at_match, (1 - f) * old_full + f * t.full_box)
-                self._kf.set_row(i, x, P)
-                t.kf_at_match = (x.copy(), P.copy())
             t.box = boxes[j].astype(np.float32)
             t.score = float(scores[j])
             t.hits += 1
@@ -433,27 +384,13 @@ class Tracker:
             t.det_index = int(j)
             if t.state is TrackState.LOST:
                 t.state = TrackState.CONFIRMED
-            if t.kf_at_match is not None and c.reupdate and gap > 1:
-                continue  # its filter is already corrected
             rows.append(i)
             full.append(t.full_box)
         self._kf.update(rows, np.array(full))
-        for i, _, _ in matches:
-            self._tracks[i].kf_at_match = (self._kf.x[i].copy(), self._kf.P[i].copy())
 
-    def _rate(self, t: _Record) -> float:
-        """Share of a track's frames, up to its last match, in which it was matched."""
-        return t.hits / max(t.age - t.misses, 1)
-
-    def _reliable(self, t: _Record) -> bool:
-        return self._rate(t) >= self.config.reliable_rate
-
-    def _lost_budget(self, t: _Record) -> float:
-        """Frames a lost track may go unmatched: ``max_misses``, shrunk for an unreliable track."""
-        c = self.config
-        if self._reliable(t):
-            return c.max_misses * c.rate_scale
-        return c.max_misses * c.rate_scale * self._rate(t) / c.reliable_rate
+    def _lost_budget(self) -> float:
+        """Frames a lost track may go unmatched: ``max_misses`` (at 10 fps) at the stream's frame rate."""
+        return self.config.max_misses * self.config.rate_scale
 
     def _report(self) -> list[Track]:
         out = [t.as_track() for t in self._tracks if t.state is TrackState.CONFIRMED]
@@ -473,12 +410,9 @@ class Tracker:
         self._kf.keep(keep)
 
     def _birth(self, boxes: np.ndarray, scores: np.ndarray) -> None:
-        first = len(self._kf)
         self._kf.add(boxes)
-        for k, (b, s) in enumerate(zip(boxes, scores)):
-            t = _Record(box=b.astype(np.float32), score=float(s), full_box=b.copy(),
-                        centres=[(1, 0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]))],
-                        kf_at_match=(self._kf.x[first + k].copy(), self._kf.P[first + k].copy()))
+        for b, s in zip(boxes, scores):
+            t = _Record(box=b.astype(np.float32), score=float(s), full_box=b.copy())
             if self.config.min_hits <= 1:
                 self._confirm(t)
             self._tracks.append(t)

@@ -24,7 +24,7 @@ from runtime.track.tracker import Tracker
 from runtime.types import Detections, Track
 
 PLAIN = [a for kv in ("recover_max_misses=0", "max_coast=inf", "min_hits=1", "birth_margin=0", "match_iou=0.3",
-                      "fuse_score=False", "part_aware=False", "recover_motion=False", "reliable_rate=0",
+                      "fuse_score=False", "part_aware=False", "recover_motion=False",
                       "max_misses=30", "recover_dist=0.5") for a in ("--opt", kv)]  # before issue 15, no recovery
 
 

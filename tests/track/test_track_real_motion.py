@@ -12,20 +12,15 @@ run against it (``Tracker()``, it has no ``frame_rate``) they give ids {1, 2} in
 (Fourth round: the lost budget is 13 frames at 10 fps, 1.3 s, and the recovery stage is off by default:
 the stop-and-go case needs ``recover_max_misses=10``; the 1.2 s occlusion still fits.)
 
-The others check the two OC-SORT ideas borrowed here against values computed by hand: the re-update after
-a gap (the filter's velocity is that of the straight path between the two observations) and the
-direction-consistency term.
+(Issue 35 removed the two OC-SORT ideas borrowed in issue 26, the re-update after a gap and the direction
+term: off by default, they did not pay on MOT17 with real detections either.)
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import pytest
 
 from runtime.errors import HoeError
-from runtime.track.box_filter import BoxKalmanBank, box_to_xyah
-from runtime.track.cost import direction_consistency
 from runtime.track.tracker import Tracker
 from runtime.types import Detections
 
@@ -75,55 +70,6 @@ def test_frame_rate_scales_the_budgets_and_is_validated():
     for bad in (0, -5, float("nan"), float("inf")):
         with pytest.raises(HoeError, match="frame_rate"):
             Tracker(frame_rate=bad)
-
-
-def test_reupdate_after_a_gap_is_the_filter_run_on_the_straight_path():
-    """Walker at 3 px/frame, hidden 11 frames (it slowed down meanwhile), seen again 12 frames after its last
-    match, 12 px further on. With ``reupdate`` the filter is exactly the one run from its state at the last
-    match over the straight path (1 px a frame), computed here step by step."""
-    frames = [[box(100 + 3.0 * f)] for f in range(20)]
-    last = 100 + 3.0 * 19
-    frames += [[] for _ in range(11)] + [[box(last + 12.0)]]
-    trk = Tracker(reupdate=True)
-    for b in frames:
-        b = np.array(b, np.float32).reshape(-1, 4)
-        trk.update(Detections(b, np.full(len(b), 0.9, np.float32)))
-    # the re-update is the filter run on the path itself: compare with that, computed here step by step
-    bank = BoxKalmanBank()
-    bank.add(np.array([box(100.0)]))
-    for f in range(1, 20):
-        bank.predict()
-        bank.update([0], np.array([box(100 + 3.0 * f)]))
-    for k in range(1, 13):
-        bank.predict()
-        bank.update([0], np.array([box(last + k * 1.0)]))
-    np.testing.assert_allclose(trk._kf.x[0], bank.x[0], atol=1e-6)
-    np.testing.assert_allclose(trk._kf.P[0], bank.P[0], atol=1e-6)
-
-
-def test_replay_matches_the_filter_run_by_hand():
-    b0 = np.array([box(0.0)])
-    bank = BoxKalmanBank()
-    bank.add(b0)
-    x0, p0 = bank.x[0].copy(), bank.P[0].copy()
-    path = np.array([box(2.0), box(4.0), box(6.0)])
-    for b in path:
-        bank.predict()
-        bank.update([0], b[None])
-    x, p = BoxKalmanBank.replay(x0, p0, path)
-    np.testing.assert_allclose(x, bank.x[0])
-    np.testing.assert_allclose(p, bank.P[0])
-    assert box_to_xyah(path[-1:])[0, 0] == 26.0
-
-
-def test_direction_term_by_hand():
-    # a track moving right (centre 0,0 -> 10,0); detections ahead, sideways, behind, on the last centre
-    dets = np.array([[15, -5, 25, 5], [-5, 5, 5, 15], [-15, -5, -5, 5], [5, -5, 15, 5]], float)
-    term = direction_consistency([[0.0, 0.0]], [[10.0, 0.0]], dets)
-    # ahead: angle 0 -> +0.5; at (0, 10) from (10, 0): 135 deg -> (90 - 135) / 180 = -0.25; behind: -0.5
-    np.testing.assert_allclose(term[0, :3], [0.5, -0.25, -0.5], atol=1e-9)
-    assert term[0, 3] == 0.0  # on the last centre: no direction
-    assert direction_consistency([[math.nan, math.nan]], [[10.0, 0.0]], dets).tolist() == [[0.0] * 4]
 
 
 def test_no_part_hypothesis_for_a_strip_inside_another_persons_box():

@@ -104,11 +104,10 @@ def test_propagate_reports_confirmed_tracks_only_and_keeps_tentative_ones_waitin
     assert [t.id for t in out] == [1, 2]
 
 
-def test_a_flickering_track_lives_shorter_than_a_steady_one():
-    # reliable_rate 0.8: a track matched in 1 frame of 2 is unreliable; lost, it survives
-    # max_misses * (1/2 ... ) / 0.8 frames instead of max_misses
-    def frames_alive_after(pattern, max_misses=8):
-        tr = Tracker(max_misses=max_misses)
+def test_a_flickering_track_lives_as_long_as_a_steady_one():
+    # issue 35 removed the shorter life of flickering tracks (reliable_rate): every lost track has max_misses
+    def frames_alive_after(pattern, max_misses=8, **kw):
+        tr = Tracker(max_misses=max_misses, **kw)
         for hit in pattern:
             tr.update(dets([box(100, 50)]) if hit else Detections.empty())
         n = 0
@@ -116,8 +115,8 @@ def test_a_flickering_track_lives_shorter_than_a_steady_one():
             tr.update(Detections.empty())
             n += 1
         return n
-    # steady: 2 hits then 6 hits: rate 1, removed at misses 9 > 8 (the 9th empty frame)
+    # removed at misses 9 > 8 (the 9th empty frame), steady or matched in 5 frames of 8
     assert frames_alive_after([1] * 8) == 9
-    # flickering: hit, hit, miss, hit, miss, hit, miss, hit: 5 hits in 8 frames = 0.625 < 0.8:
-    # budget 8 * 0.625 / 0.8 = 6.25, removed at misses 7
-    assert frames_alive_after([1, 1, 0, 1, 0, 1, 0, 1]) == 7
+    assert frames_alive_after([1, 1, 0, 1, 0, 1, 0, 1]) == 9
+    # at 30 fps the budget is the same time: 8 frames at 10 fps are 24 frames, removed at misses 25
+    assert frames_alive_after([1] * 8, frame_rate=30.0) == 25

@@ -205,7 +205,7 @@ def test_propagate_counts_misses_and_ends_tracks():
 # the tracker before issue 15 (bench.tracking.peers.BEFORE), and that without its recovery stage and coast bound;
 # RECOVERY: the recovery stage on (an option, off by default since issue 26's fourth round)
 BEFORE = dict(min_hits=1, birth_margin=0.0, match_iou=0.3, fuse_score=False, part_aware=False,
-              recover_motion=False, reliable_rate=0.0, max_misses=30, recover_dist=0.5, recover_max_misses=10)
+              recover_motion=False, max_misses=30, recover_dist=0.5, recover_max_misses=10)
 PLAIN = dict(BEFORE, recover_max_misses=0, max_coast=float("inf"))
 RECOVERY = dict(recover_max_misses=10)
 
