@@ -39,6 +39,8 @@ from runtime.metrics import (
 )
 
 ANGLES = ("official", "continuous")
+FLIP_DEG = 90.0  # a variant's heading this far from fp32's on a crop is a flip (front and back swapped)
+CONF_MARGIN = 0.01  # confidence pairs closer than this in the fp32 file are ties for the ranking check
 
 
 @dataclass
@@ -108,6 +110,40 @@ def agreement(ref: ModelOutputs, var: ModelOutputs) -> dict[str, float]:
             "conf_distinct_fp32": int(len(np.unique(ref.confidence)))}
 
 
+def per_crop_changes(ref: ModelOutputs, var: ModelOutputs) -> dict[str, np.ndarray]:
+    """Per crop, the variant against the fp32 file: |official angle change| (degrees, circular: bins apart x
+    the bin width), |continuous angle change| (degrees), confidence change (variant - fp32, signed) and flip
+    (the continuous angles more than ``FLIP_DEG`` apart: front and back swapped, what a follower feels most)."""
+    bins = ref.probs.shape[1]
+    official = _circular_bin_diff(ref.probs.argmax(1), var.probs.argmax(1), bins) * ref.bin_width_deg
+    continuous = angular_error_deg(var.deg_continuous, ref.deg_continuous)
+    return {"official_deg": official.astype(np.float64), "continuous_deg": continuous,
+            "confidence": var.confidence - ref.confidence, "flip": continuous > FLIP_DEG}
+
+
+def discordant_pairs(ref_conf: np.ndarray, var_conf: np.ndarray, margin: float = None) -> float:
+    """Of the crop pairs whose fp32 confidences differ by at least ``margin``, the fraction the variant orders
+    the other way round (or ties): the confidence ranking's change. Pairs fp32 itself nearly ties are left out:
+    their order means nothing to the gate (the best of the last estimates) or the ``--min-confidence`` cut."""
+    margin = CONF_MARGIN if margin is None else margin
+    a, b = np.asarray(ref_conf, np.float64), np.asarray(var_conf, np.float64)
+    iu = np.triu_indices(len(a), 1)
+    da, db = (a[:, None] - a[None, :])[iu], (b[:, None] - b[None, :])[iu]
+    keep = np.abs(da) >= margin
+    return float((np.sign(da[keep]) != np.sign(db[keep])).mean()) if keep.any() else 0.0
+
+
+def label_free(ref: ModelOutputs, var: ModelOutputs) -> dict[str, float]:
+    """The label-free check's figures on the same crops (any footage): per-crop changes summarised."""
+    ch = per_crop_changes(ref, var)
+    cont, off, conf = ch["continuous_deg"], ch["official_deg"], np.abs(ch["confidence"])
+    return {"n": int(len(cont)), "flip_rate": float(ch["flip"].mean()),
+            "continuous_mean_deg": float(cont.mean()), "continuous_p95_deg": float(np.percentile(cont, 95)),
+            "official_mean_deg": float(off.mean()), "official_p95_deg": float(np.percentile(off, 95)),
+            "conf_change_mean": float(conf.mean()), "conf_change_max": float(conf.max()),
+            "conf_discordant": discordant_pairs(ref.confidence, var.confidence)}
+
+
 def errors_deg(out: ModelOutputs, gt_deg: np.ndarray) -> dict[str, np.ndarray]:
     """Per-crop errors of both angles, as bench.accuracy counts them."""
     return {"official": angular_error_deg(out.deg, official_gt_deg(gt_deg)),
@@ -128,7 +164,7 @@ def accuracy(out: ModelOutputs, gt_deg: np.ndarray) -> dict[str, dict[str, float
 def compare(ref: ModelOutputs, var: ModelOutputs, gt_deg: np.ndarray | None = None) -> dict:
     """``agreement`` and, with ground truth, ``accuracy`` of both files per angle: {"fp32", "variant",
     "change"} where change = variant - fp32 (None where a value is undefined)."""
-    res: dict = {"agreement": agreement(ref, var)}
+    res: dict = {"agreement": agreement(ref, var), "label_free": label_free(ref, var)}
     if gt_deg is not None:
         a, b = accuracy(ref, gt_deg), accuracy(var, gt_deg)
         res["accuracy"] = {angle: {"fp32": a[angle], "variant": b[angle],
@@ -161,6 +197,41 @@ class Tolerance:
         return not failed, failed
 
 
+@dataclass(frozen=True)
+class LabelFreeTolerance:
+    """What a variant may change against the fp32 file on the user's own crops, no labels needed; each number
+    is what a robot following a person feels (docs/cpu_paths.md, "The label-free check")."""
+
+    heading_mean_deg: float = 5.0  # mean |continuous heading change| at most one bin (the model's resolution)
+    flip_rate: float = 0.02  # crops whose heading moves more than FLIP_DEG: front and back swapped
+    conf_discordant: float = 0.01  # confidence pairs (fp32 apart by >= CONF_MARGIN) the variant orders otherwise
+
+    def check(self, result: dict) -> tuple[bool, list[str]]:
+        """(within tolerance, the failed conditions in words) for a ``compare`` result."""
+        lf, failed = result["label_free"], []
+        if not lf["continuous_mean_deg"] <= self.heading_mean_deg:
+            failed.append(f"heading moved {lf['continuous_mean_deg']:.2f} deg on average > {self.heading_mean_deg:g}")
+        if not lf["flip_rate"] <= self.flip_rate:
+            failed.append(f"{100 * lf['flip_rate']:.1f} % of crops flipped > {100 * self.flip_rate:g} %")
+        if not lf["conf_discordant"] <= self.conf_discordant:
+            failed.append(f"confidence order changed on {100 * lf['conf_discordant']:.2f} % of pairs > "
+                          f"{100 * self.conf_discordant:g} %")
+        return not failed, failed
+
+
+def label_free_line(result: dict, tolerance: LabelFreeTolerance = LabelFreeTolerance()) -> str:
+    """One line: within the label-free tolerance or not, with the figures it was judged on."""
+    ok, failed = tolerance.check(result)
+    lf = result["label_free"]
+    parts = [f"heading change mean {lf['continuous_mean_deg']:.2f} deg (p95 {lf['continuous_p95_deg']:.1f}; "
+             f"official angle mean {lf['official_mean_deg']:.2f}, p95 {lf['official_p95_deg']:.1f})",
+             f"flips {100 * lf['flip_rate']:.1f} %",
+             f"confidence change mean {lf['conf_change_mean']:.4f} max {lf['conf_change_max']:.4f}, order changed on "
+             f"{100 * lf['conf_discordant']:.2f} % of pairs"]
+    head = "WITHIN tolerance" if ok else "OUTSIDE tolerance (" + "; ".join(failed) + ")"
+    return f"{head}: " + "; ".join(parts)
+
+
 def judged_device(device: str, native_bf16: bool, isa_class: str | None = None) -> str:
     """The engine a verdict stands for: OpenVINO's bf16 hint on a CPU without native bf16 runs f32; with
     ``isa_class`` the CPU class it was judged on is kept too (``cpu@avx2``): int8 kernels differ between classes
@@ -169,22 +240,40 @@ def judged_device(device: str, native_bf16: bool, isa_class: str | None = None) 
     return f"{engine}@{isa_class}" if isa_class else engine
 
 
-def record_verdict(path: str | Path, device: str, ok: bool) -> dict[str, str]:
-    """Merge ``device=pass|fail`` into the file's ``fidelity`` metadata (other engines' verdicts are kept);
-    returns the file's verdicts."""
+def record_verdict(path: str | Path, device: str, ok: bool, figures: dict | None = None) -> dict[str, str]:
+    """Merge ``device=pass|fail`` into the file's ``fidelity`` metadata (other engines' verdicts are kept) and,
+    with ``figures``, what it was judged on under ``fidelity_figures`` (JSON, by the same key); returns the
+    file's verdicts. The file is replaced whole (written beside it, then renamed): never left half written."""
+    import json
+    import os
+
     import onnx
 
-    from runtime.contract import FIDELITY, format_fidelity, parse_fidelity
+    from runtime.contract import FIDELITY, FIDELITY_FIGURES, format_fidelity, parse_fidelity
 
+    path = Path(path)
     model = onnx.load(str(path))
     props = {p.key: p.value for p in model.metadata_props}
     verdicts = parse_fidelity(props.get(FIDELITY))
     verdicts[device] = "pass" if ok else "fail"
     props[FIDELITY] = format_fidelity(verdicts)
+    if figures is not None:
+        try:
+            table = json.loads(props.get(FIDELITY_FIGURES, "{}"))
+        except ValueError:
+            table = {}
+        table = table if isinstance(table, dict) else {}
+        table[device] = {"verdict": verdicts[device], **figures}
+        props[FIDELITY_FIGURES] = json.dumps(table, sort_keys=True)
     del model.metadata_props[:]
     for k, v in props.items():
         model.metadata_props.add(key=k, value=v)
-    onnx.save(model, str(path))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        onnx.save(model, str(tmp))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return verdicts
 
 

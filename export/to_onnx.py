@@ -39,6 +39,7 @@ from torch import nn
 
 from export.checkpoint import build_from_checkpoint
 from export.model import CONFIGS, PartHOE, part_hoe
+from export.variant_check import FidelityCheck, check_devices, check_footage, check_only
 from runtime.contract import INPUT_HW, INPUT_NAME, LABEL_ROUNDINGS, RANDOM_INIT, build_meta, output_names
 from runtime.errors import EXIT_CHECK_FAILED, CommandParser, HoeError, guarded_main
 
@@ -155,6 +156,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", type=Path, help="Part-HOE checkpoint (.pth), e.g. the official parthoe_s.pth")
     src.add_argument("--random-init", action="store_true", help="untrained weights (tests, benchmarks)")
+    src.add_argument("--check-only", action="store_true",
+                     help="export nothing: judge the variants an earlier export wrote beside --output (the fp32 "
+                          "file) with --check-video/--check-data, and record the verdicts")
     p.add_argument("--output", type=Path, required=True, help="ONNX file to write")
     p.add_argument("--config", choices=sorted(CONFIGS), default=None,
                    help="model configuration (default: as recorded in the checkpoint, else vits)")
@@ -176,7 +180,19 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="labelled set (e.g. python -m export.synthetic's folder, or your own in that layout): judge "
                         "every int8/fp16 file written against the fp32 file on its crops and print whether it is "
                         "within tolerance (export/fidelity.py); exit 4 if one is not")
-    p.add_argument("--check-limit", type=int, default=300, help="--check-data: at most N crops (default 300)")
+    p.add_argument("--check-video", type=Path, metavar="V",
+                   help="label-free check: judge every int8/fp16 file written against the fp32 file on person crops "
+                        "of this video (your own footage), with --check-boxes or --detector; with --int8-static "
+                        "and no --calibration-video it also calibrates there, on other frames (export/footage.py)")
+    p.add_argument("--check-images", type=Path, metavar="DIR", help="label-free check on an image folder instead")
+    p.add_argument("--check-bag", type=Path, metavar="BAG", help="label-free check on a ROS 2 bag instead")
+    p.add_argument("--check-topic", metavar="NAME", help="--check-bag: its image topic (default: its only one)")
+    p.add_argument("--check-boxes", type=Path, metavar="B.jsonl",
+                   help="the people in the check footage: a hoe-infer --boxes JSON-lines file for its frames")
+    p.add_argument("--detector", type=Path, metavar="D.onnx",
+                   help="... or a person detector file (YOLOX, ultralytics, RTMDet) that finds them")
+    p.add_argument("--check-limit", type=int, default=300, help="--check-data / --check-video: at most N crops "
+                                                                 "(default 300)")
     p.add_argument("--check-device", default="cpu", metavar="cpu|openvino|cpu,openvino",
                    help="--check-data: judge the variants on onnxruntime (cpu), OpenVINO (bf16 where the CPU has it, "
                         "else f32; int8 layers int8) or both (default cpu); each verdict goes into the file's "
@@ -189,14 +205,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def calibration_crops(args: argparse.Namespace) -> tuple[np.ndarray, str]:
-    """Crops for --int8-static: from --calibration-video at --calibration-boxes, else rendered figures."""
+def calibration_crops(args: argparse.Namespace, footage=None) -> tuple[np.ndarray, str]:
+    """Crops for --int8-static: from --calibration-video at --calibration-boxes, else from the check footage's
+    even blocks (``footage``), else rendered figures."""
     from export.quantize import calibration_crops_from_video, calibration_crops_synthetic
 
     if args.calibration_count <= 0:
         raise HoeError(f"--calibration-count must be positive, got {args.calibration_count}")
     if (args.calibration_video is None) != (args.calibration_boxes is None):
         raise HoeError("--calibration-video and --calibration-boxes go together (crops of a video at its boxes)")
+    if args.calibration_video is None and footage is not None:  # the check footage, its even blocks
+        from export.footage import footage_crops
+        return footage_crops(footage, args.calibration_count, part=0)
     if args.calibration_video is not None:
         for path in (args.calibration_video, args.calibration_boxes):
             if not path.is_file():
@@ -205,51 +225,6 @@ def calibration_crops(args: argparse.Namespace) -> tuple[np.ndarray, str]:
         return crops, f"{len(crops)} crops of {args.calibration_video}"
     crops = calibration_crops_synthetic(args.calibration_count, style=DEFAULT_CALIBRATION_STYLE)
     return crops, f"{args.calibration_count} rendered figures"
-
-
-class FidelityCheck:
-    """--check-data: the fp32 file's outputs on the labelled crops, computed once, and each variant's
-    verdict against them (export.fidelity.compare and Tolerance)."""
-
-    def __init__(self, fp32: Path, data: Path, limit: int, devices: str):
-        from export.fidelity import labelled_crops, run_outputs
-        from runtime.hoe.estimator import HoeEstimator
-
-        if limit <= 0:
-            raise HoeError(f"--check-limit must be positive, got {limit}")
-        self.devices = check_devices(devices)
-        est = HoeEstimator(fp32, warn_untrained=False)
-        self.images, self.gt = labelled_crops(data, est.normalizer, limit=limit)
-        self.ref = run_outputs(est, self.images)
-        self.failed: list[Path] = []
-
-    def judge(self, variant: Path, devices: tuple[str, ...] | None = None) -> list[str]:
-        """One line per engine; each verdict is recorded in the file's metadata (export.fidelity)."""
-        from export.fidelity import Tolerance, compare, judged_device, record_verdict, run_outputs, verdict_line
-        from runtime.engine.isa import host_cpu
-        from runtime.hoe.estimator import HoeEstimator
-
-        lines = []
-        for device in devices or self.devices:
-            res = compare(self.ref, run_outputs(HoeEstimator(variant, device, warn_untrained=False), self.images),
-                          self.gt)
-            ok = Tolerance().check(res)[0]
-            if not ok and variant not in self.failed:
-                self.failed.append(variant)
-            cpu = host_cpu()
-            record_verdict(variant, judged_device(device, cpu.bf16, cpu.isa_class), ok)
-            lines.append(f"fidelity of {variant.name} on {device} against onnxruntime fp32 on {len(self.gt)} "
-                         "labelled crops: " + verdict_line(res))
-        return lines
-
-
-def check_devices(text: str) -> tuple[str, ...]:
-    """--check-device: cpu, openvino or both, comma-separated."""
-    devices = tuple(d.strip() for d in text.split(",") if d.strip())
-    bad = [d for d in devices if d not in ("cpu", "openvino")]
-    if bad or not devices:
-        raise HoeError(f"--check-device takes cpu, openvino or cpu,openvino, got {text!r}")
-    return devices
 
 
 @dataclass
@@ -304,14 +279,26 @@ def export_model(output: Path, checkpoint: Path | None = None, *, config: str | 
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.check_only:
+        return check_only(args)
     check_output_path(args.output)
+    footage = check_footage(args)
     crops, crops_text = None, ""
     if args.int8_static:  # read the calibration crops first: a bad calibration input fails before the export
-        crops, crops_text = calibration_crops(args)
+        crops, crops_text = calibration_crops(args, footage)
     if args.check_data is not None:
         from export.annotations import find_dataset
         find_dataset(args.check_data)  # a missing or malformed set fails before the export, too
+    if args.check_data is not None or footage is not None:
         check_devices(args.check_device)
+    if args.check_limit <= 0:
+        raise HoeError(f"--check-limit must be positive, got {args.check_limit}")
+    variants = args.int8 or args.int8_7bit or args.int8_static or args.fp16
+    check_crops = None
+    if footage is not None and variants:  # the check crops, too, before anything is written
+        from export.footage import footage_crops
+        same = args.int8_static and (args.calibration_video is None or args.calibration_video == args.check_video)
+        check_crops = footage_crops(footage, args.check_limit, part=1 if same else None)
     exported = export_model(args.output, None if args.random_init else args.checkpoint, config=args.config,
                             keypoints=args.keypoints, label_rounding=args.label_rounding, opset=args.opset,
                             seed=args.seed)
@@ -320,8 +307,10 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_CHECK_FAILED
     model = exported.model
     check = None
-    if args.check_data is not None and (args.int8 or args.int8_7bit or args.int8_static or args.fp16):
-        check = FidelityCheck(args.output, args.check_data, args.check_limit, args.check_device)
+    if args.check_data is not None and variants:
+        check = FidelityCheck.labelled(args.output, args.check_data, args.check_limit, args.check_device)
+    elif check_crops is not None:
+        check = FidelityCheck(args.output, check_crops[0], args.check_device, on=check_crops[1])
     if args.int8:
         from export.quantize import quantize_int8
         q = quantize_int8(args.output, variant_path(args.output, "int8"))

@@ -21,8 +21,9 @@ or ``random-init``); ``config``; ``precision`` (fp32 / int8 / int8-static / fp16
 ``preprocessing``; ``quantization`` (how a reduced-precision file was made, in words); ``fidelity``, the
 verdicts of ``export.fidelity.Tolerance`` by the engine and CPU class the file was judged on,
 ``device[@class]=verdict`` pairs comma-separated (``cpu@avx2=pass,openvino-f32@avx2=fail``; written by
-``export.to_onnx --check-data``, read by the ``--device auto`` choice: a reduced-precision file is chosen only
-where it passed, docs/cpu_paths.md).
+``export.to_onnx --check-data`` or ``--check-video``, read by the ``--device auto`` choice: a reduced-precision
+file is chosen only where it passed, docs/cpu_paths.md); ``fidelity_figures``, JSON by the same keys: the
+rule (labelled or label-free), the crops and the figures each verdict was made on.
 """
 from __future__ import annotations
 
@@ -55,6 +56,7 @@ LABEL_ROUNDINGS = ("round", "floor")
 REQUIRED_META = ("model_kind", "input_size", "mean", "std", "color_order", "bins", "bin_width_deg", "outputs",
                  "weights")
 FIDELITY = "fidelity"  # metadata key of the fidelity verdicts (see the module docstring)
+FIDELITY_FIGURES = "fidelity_figures"  # JSON: per verdict key, the rule, the crops and the figures it was judged on
 FIDELITY_VERDICTS = ("pass", "fail")
 _REEXPORT = "re-export the model with python -m export.to_onnx"
 
