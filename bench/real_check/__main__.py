@@ -119,24 +119,28 @@ def main(argv=None) -> int:
             raise HoeError(f"no reference on {got.frames} frames: no steady walker ({rule}) and "
                            f"{'no person found by the pose model' if pose else 'no pose reference'}; "
                            "the check needs people walking past the camera")
+    _report(args, got, walk, poses, pose, rule, ref_s)
+    return 0 if not got.stopped else EXIT_INTERRUPTED if got.stopped == "interrupted" else EXIT_BROKEN
+
+
+def _report(args, got, walk: dict, poses: dict, pose, rule: str, ref_s: float) -> None:
+    """Print the sentence, the table and the time per frame; write the files asked for."""
     comparisons = _comparisons(got, walk, poses)
     source_name = ("ground positions" + (" (odometry frame)" if got.odometry else "")) if got.ground else \
         "image motion (perspective ignored)"
     text = table([c for c in comparisons if len(c.errors)], got.ground)
-    persons = len(got.boxes) / max(got.frames, 1)
-    base_ms = 1e3 * (got.pipeline_s + ref_s) / max(got.frames, 1)
-    pose_ms = base_ms + 1e3 * (got.crop_s + (pose.wall_s if pose else 0.0)) / max(got.frames, 1)
+    n = max(got.frames, 1)
+    base_ms, cpu_ms = 1e3 * (got.pipeline_s + ref_s) / n, 1e3 * (got.pipeline_cpu_s + ref_s) / n
     raw = comparisons[0]
     if len(raw.errors):
         print(f"on this footage, {args.model} agrees with where people walk to within {abs(raw.errors).mean():.1f} "
               f"deg (MAE; median {_median(raw.errors):.1f}; {len(raw.errors)} person-frames of steady walkers, "
               f"walking direction from {source_name})")
-    print(f"steady walkers: {rule}; {got.frames} frames, {persons:.1f} persons a frame")
+    print(f"steady walkers: {rule}; {got.frames} frames, {len(got.boxes) / n:.1f} persons a frame")
     print(text)
-    n = max(got.frames, 1)
-    cpu_ms = 1e3 * (got.pipeline_cpu_s + ref_s) / n
     print(f"time per frame: {base_ms:.1f} ms without the pose reference ({cpu_ms:.1f} ms CPU)" +
-          (f", {pose_ms:.1f} ms with it ({cpu_ms + 1e3 * (got.crop_s + pose.cpu_s) / n:.1f} ms CPU; BlazePose "
+          (f", {base_ms + 1e3 * (got.crop_s + pose.wall_s) / n:.1f} ms with it "
+           f"({cpu_ms + 1e3 * (got.crop_s + pose.cpu_s) / n:.1f} ms CPU; BlazePose "
            f"{pose.version}, {1e3 * pose.seconds / max(len(poses), 1):.1f} ms a crop inside it)" if pose else ""))
     if args.markdown:
         with open(args.markdown, "w", encoding="utf-8") as f:
@@ -146,7 +150,6 @@ def main(argv=None) -> int:
              f"{args.model} on {args.video or args.bag}: walking direction from {source_name}")
     if args.json:
         _write_rows(args.json, got, walk, poses)
-    return 0 if not got.stopped else EXIT_INTERRUPTED if got.stopped == "interrupted" else EXIT_BROKEN
 
 
 def _median(e) -> float:
