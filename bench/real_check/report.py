@@ -130,7 +130,7 @@ def plot(comparisons: list[Comparison], path, title: str) -> None:
     ax1.set(xlabel="|heading - reference| (deg)", ylabel="share of person-frames within", xlim=(0, 180), ylim=(0, 1))
     ax1.legend(fontsize=7, loc="lower right")
     ax2.set_xticks(range(4), [f"{s[0]}\n{s[1]:g}-{s[2]:g}" for s in SECTORS])
-    ax2.set(xlabel="seen from (reference heading)", ylabel="MAE (deg)", ylim=(0, 135))
+    ax2.set(xlabel="seen from (reference heading)", ylabel="MAE (deg)", ylim=(0, 215))
     ax2.axhline(90, color="k", ls=":", lw=1)
     ax2.legend(fontsize=6, loc="upper center", ncol=3)
     fig.suptitle(title, fontsize=9)
