@@ -81,9 +81,8 @@ class LiveFrames:
     def __init__(self):
         self._seen: dict[str, tuple[int, int]] = {}  # temp path -> (bytes read, lines)
 
-    def count(self, attempts) -> tuple[int, int]:
-        """(frames, attempts that have started writing)."""
-        frames = started = 0
+    def count(self, attempts) -> int:
+        frames = 0
         keep = {}
         for a in attempts:
             path = str(a.job.temps()["json"])
@@ -94,11 +93,10 @@ class LiveFrames:
                     data = f.read()
             except OSError:
                 continue
-            offset, lines = offset + len(data), lines + data.count(b"\n")
-            keep[path] = (offset, lines)
-            frames, started = frames + lines, started + 1
+            keep[path] = (offset + len(data), lines + data.count(b"\n"))
+            frames += keep[path][1]
         self._seen = keep
-        return frames, started
+        return frames
 
 
 def run(argv=None) -> int:
@@ -169,7 +167,7 @@ def _run_todo(args, todo, manifest, out_dir, options, kinds, files, opt_sha, mod
             e.options_sha256, e.model_sha256 = opt_sha, model_sha
             e.input_size, e.input_mtime_ns = rec.size, rec.mtime_ns
             e.frames, e.time_s = (o.frames, round(o.time_s, 3)) if o else (0, 0.0)
-            e.node = o.node if o else e.node
+            e.node = f"{o.node} {o.node_id[:8]}".strip() if o else e.node
             kept = f.state == "done" or (o is not None and o.status == EXIT_BROKEN)  # broken: frames before it
             e.outputs = {k: os.path.relpath(p, out_dir) for k, p in output_paths(out_dir, f.key, kinds).items()
                          if kept and p.exists()}
@@ -185,8 +183,8 @@ def _run_todo(args, todo, manifest, out_dir, options, kinds, files, opt_sha, mod
                 progress.frames_per_byte = totals["done_frames"] / max(1, totals["done_bytes"])
 
         def on_poll(attempts):
-            frames, started = live.count(attempts)
-            counts.running = started
+            frames = live.count(attempts)
+            counts.running = sum(a.job.claim().exists() for a in attempts)  # started, not only queued
             progress.update(counts, totals["frames"] + frames, totals["open_bytes"], frames)
 
         scheduler = Scheduler(ray, jobs, args.cpus_per_task, args.retries, on_start, on_finish, on_poll)

@@ -10,7 +10,10 @@ attempt's token) and count the attempts in the manifest. What ends an attempt:
   2 (an option hoe-infer refuses) stops the whole batch, since every recording would fail alike;
 - the worker dies (``ray.exceptions.RayError`` other than a task's own exception: the process was killed or
   crashed, ran out of memory, its machine left the cluster) or the task was interrupted (exit 130): the
-  recording is submitted again, up to ``retries`` times, then failed with the reason;
+  recording is submitted again, up to ``retries`` times, then failed with the reason. The new attempt prefers
+  another node than the one named in the dead attempt's claim (``NodeAffinitySchedulingStrategy``, soft: it
+  waits for that node's CPUs while the node is alive, and runs anywhere once it is not), since the machine that
+  ran out of memory or crashed may do so again;
 - the task raised (a bug): failed with the exception's first line, not retried.
 
 Connecting: ``address`` None starts a local Ray runtime for this run (``num_cpus``, default all cores, no
@@ -21,11 +24,21 @@ from __future__ import annotations
 import logging
 import os
 import secrets
+import socket
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-from runtime.batch.task import Job, Outcome, ShippedFile, remove_outputs, run_recording
-from runtime.errors import EXIT_BROKEN, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, HoeError, first_line
+from runtime.batch.task import Job, Outcome, ShippedFile, read_claim, remove_outputs, run_recording
+from runtime.errors import (
+    EXIT_BROKEN,
+    EXIT_ERROR,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    HoeError,
+    UsageError,
+    first_line,
+)
 
 POLL_S = 0.5  # how often the driver looks at finished tasks and running outputs
 
@@ -38,9 +51,27 @@ def import_ray():
     return ray
 
 
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """A HOST:PORT address must accept a TCP connection: ray.init would otherwise wait for minutes, deaf to
+    Ctrl-C, for a GCS that is not there. (``auto`` and ``ray://`` are left to Ray.)"""
+    if address == "auto" or "://" in address:
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise UsageError(f"--address {address}: give auto, ray://HOST:PORT or HOST:PORT (the head's GCS port, "
+                         "6379 by default)")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise HoeError(f"cannot start or reach the Ray cluster at {address}: {e.strerror or e} (is 'ray start "
+                       "--head' running there, and the port open?)") from None
+
+
 def connect(address: str | None, num_cpus: int | None):
     """ray.init for the batch; HoeError when the cluster cannot be reached."""
     ray = import_ray()
+    if address:
+        check_reachable(address)
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a batch run never reports usage anywhere
     kw = {"logging_level": logging.WARNING, "log_to_driver": False}
     try:
@@ -101,17 +132,30 @@ class Scheduler:
     def __init__(self, ray, jobs: list[Job], cpus_per_task: int, retries: int,
                  on_start: Callable[[str, int, Job], None], on_finish: Callable[[Finished], None],
                  on_poll: Callable[[list[Attempt]], None]):
-        self.ray, self.retries = ray, retries
-        self.remote = ray.remote(run_recording).options(num_cpus=cpus_per_task, max_retries=0)
+        self.ray, self.retries, self.cpus_per_task = ray, retries, cpus_per_task
+        self.remote = ray.remote(run_recording)
+        self.task_options = {"num_cpus": cpus_per_task, "max_retries": 0}
         self.jobs = jobs
         self.on_start, self.on_finish, self.on_poll = on_start, on_finish, on_poll
         self.live: dict = {}  # ObjectRef -> Attempt
         self.usage_error: str | None = None
 
-    def _submit(self, job: Job, number: int) -> None:
+    def _submit(self, job: Job, number: int, avoid_node: str | None = None) -> None:
         job = replace(job, token=secrets.token_hex(4))
-        self.live[self.remote.remote(job)] = Attempt(job, number)
+        options = dict(self.task_options)
+        other = self._other_node(avoid_node) if avoid_node else None
+        if other is not None:  # soft: it waits for that node while the node lives, then goes anywhere
+            from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+            options["scheduling_strategy"] = NodeAffinitySchedulingStrategy(other, soft=True)
+        self.live[self.remote.options(**options).remote(job)] = Attempt(job, number)
         self.on_start(job.key, number, job)
+
+    def _other_node(self, avoid: str) -> str | None:
+        """An alive node other than ``avoid`` with CPUs enough for a task (the first such, by id)."""
+        nodes = sorted(n["NodeID"] for n in self.ray.nodes() if n.get("Alive") and n["NodeID"] != avoid
+                       and n.get("Resources", {}).get("CPU", 0) >= self.cpus_per_task)
+        return nodes[0] if nodes else None
 
     def run(self) -> None:
         """Until every job has finished; on Ctrl-C (KeyboardInterrupt) the running attempts are cancelled and
@@ -139,7 +183,7 @@ class Scheduler:
                 self.ray.get(ref, timeout=30)
             except Exception:
                 pass
-            remove_outputs(attempt.job.temps().values())
+            remove_outputs(attempt.job.leftovers())
         self.live.clear()
 
     def _collect(self, ref, attempt: Attempt) -> None:
@@ -148,11 +192,11 @@ class Scheduler:
         try:
             outcome: Outcome = self.ray.get(ref)
         except ex.RayTaskError as e:  # the task's own exception: a bug, retrying will not help
-            remove_outputs(job.temps().values())
+            remove_outputs(job.leftovers())
             self.on_finish(Finished(job.key, "failed", None, f"internal error: {first_line(e.cause or e)}", n))
             return
         except ex.TaskCancelledError:
-            remove_outputs(job.temps().values())
+            remove_outputs(job.leftovers())
             return
         except ex.RayError as e:  # the worker is gone: killed, out of memory, machine lost
             self._retry_or_fail(attempt, crash_reason(self.ray, e))
@@ -168,9 +212,10 @@ class Scheduler:
             self._retry_or_fail(attempt, f"its worker was interrupted (exit {EXIT_INTERRUPTED})")
 
     def _retry_or_fail(self, attempt: Attempt, reason: str) -> None:
-        remove_outputs(attempt.job.temps().values())
+        node = read_claim(attempt.job).get("node_id")  # where it died (None: it never started)
+        remove_outputs(attempt.job.leftovers())
         if attempt.number <= self.retries:
-            self._submit(attempt.job, attempt.number + 1)
+            self._submit(attempt.job, attempt.number + 1, avoid_node=node)
         else:
             tries = f"{attempt.number} attempts" if attempt.number > 1 else "1 attempt"
             self.on_finish(Finished(attempt.job.key, "failed", None, f"{reason} ({tries})", attempt.number))

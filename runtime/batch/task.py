@@ -13,13 +13,15 @@ apart from reading the task's CPUs, so it also runs in a plain process. Its step
    exit 1 or 2 (a bad input, a bad option): the temporary outputs are removed. The error line is the one
    hoe-infer prints (a ``HoeError``'s message, or the ``error:`` line of a broken stream).
 
-A worker killed mid-way leaves its temporary outputs; the driver removes them (it knows the token) before it
-tries the recording again.
+While it runs, the attempt's claim file (``Job.claim``: node id, host, pid) lies beside the outputs. A worker
+killed mid-way leaves its temporary outputs and its claim; the driver reads the claim (to retry on another node),
+removes both (it knows the token), and tries the recording again.
 """
 from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import shutil
 import socket
@@ -28,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from runtime.batch.inputs import temp_path
+from runtime.batch.inputs import TEMP_MARK, temp_path
 from runtime.batch.options import file_digest, infer_args
 from runtime.errors import EXIT_BROKEN, EXIT_ERROR, EXIT_OK, EXIT_USAGE, HoeError, UsageError
 
@@ -56,7 +58,27 @@ class Job:
     files: dict[str, ShippedFile] = field(default_factory=dict)  # {hoe-infer dest: file}
 
     def temps(self) -> dict[str, Path]:
-        return {k: temp_path(Path(p), self.token) for k, p in self.outputs.items()}
+        """{output kind: the path hoe-infer writes}. A bag is a folder whose files rosbags names after it, so
+        it is written under its final name inside a hidden temporary folder."""
+        return {k: temp_path(Path(p), self.token) / Path(p).name if k == "bag" else temp_path(Path(p), self.token)
+                for k, p in self.outputs.items()}
+
+    def claim(self) -> Path:
+        """The attempt's claim: a small JSON file (node id, host, pid) beside the outputs while it runs."""
+        final = Path(self.outputs["json"])
+        return final.with_name(f".{final.name}{TEMP_MARK}{self.token}.claim")
+
+    def leftovers(self) -> list[Path]:
+        """Everything this attempt may have left: its temporary outputs and its claim."""
+        return [*(temp_path(Path(p), self.token) for p in self.outputs.values()), self.claim()]
+
+
+def read_claim(job: Job) -> dict:
+    """The claim of a running (or dead) attempt; {} when it has none (not started, or finished)."""
+    try:
+        return json.loads(job.claim().read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
 
 
 @dataclass(frozen=True)
@@ -68,7 +90,8 @@ class Outcome:
     error: str | None
     frames: int
     time_s: float
-    node: str
+    node: str  # host name
+    node_id: str  # Ray's node id ("" outside Ray)
 
 
 def local_file(f: ShippedFile, fetch: Callable[[object], bytes], cache: Path) -> str:
@@ -96,6 +119,8 @@ def _commit(temp: Path, final: Path) -> None:
     if temp.is_dir() and final.is_dir():
         shutil.rmtree(final)
     os.replace(temp, final)
+    if temp.parent != final.parent:  # the bag's hidden holder folder, now empty
+        temp.parent.rmdir()
 
 
 def remove_outputs(paths) -> None:
@@ -128,6 +153,11 @@ def run_recording(job: Job, threads: int | None = None, fetch: Callable[[object]
     temps = job.temps()
     for final in job.outputs.values():
         Path(final).parent.mkdir(parents=True, exist_ok=True)
+    if "bag" in temps:
+        temps["bag"].parent.mkdir()
+    node_id = _node_id()
+    job.claim().write_text(json.dumps({"node_id": node_id, "host": socket.gethostname(), "pid": os.getpid()}),
+                           encoding="utf-8")
     status, error = EXIT_ERROR, None
     stderr = io.StringIO()
     try:
@@ -141,7 +171,7 @@ def run_recording(job: Job, threads: int | None = None, fetch: Callable[[object]
     except HoeError as e:
         status, error = EXIT_ERROR, str(e)
     except BaseException:
-        remove_outputs(temps.values())
+        remove_outputs(job.leftovers())
         raise
     if error is None and status != EXIT_OK:
         lines = [ln[len("error: "):] for ln in stderr.getvalue().splitlines() if ln.startswith("error: ")]
@@ -152,9 +182,8 @@ def run_recording(job: Job, threads: int | None = None, fetch: Callable[[object]
         for kind, temp in temps.items():
             if temp.exists():
                 _commit(temp, Path(job.outputs[kind]))
-    else:
-        remove_outputs(temps.values())
-    return Outcome(job.key, status, error, frames, time.perf_counter() - start, socket.gethostname())
+    remove_outputs(job.leftovers())  # the claim, and anything not renamed
+    return Outcome(job.key, status, error, frames, time.perf_counter() - start, socket.gethostname(), node_id)
 
 
 def _task_cpus() -> int:
@@ -165,6 +194,15 @@ def _task_cpus() -> int:
     except Exception:  # not inside a Ray task
         return 1
     return max(1, int(round(cpus)))
+
+
+def _node_id() -> str:
+    try:
+        import ray
+
+        return ray.get_runtime_context().get_node_id() if ray.is_initialized() else ""
+    except Exception:  # not inside a Ray task
+        return ""
 
 
 def _ray_get(ref):
