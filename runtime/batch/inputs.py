@@ -110,26 +110,22 @@ def _stat(path: Path) -> tuple[int, int]:
 
 
 def find_recordings(args: list[str], out_dir: str | Path | None = None) -> list[Recording]:
-    """Every recording the arguments name, each once, in key order. HoeError for an argument that names none,
-    and for two recordings that would write the same outputs. Recordings inside ``out_dir`` are left out."""
+    """Every recording the arguments name, each once, in key order. HoeError for an argument that names none.
+    Recordings inside ``out_dir`` are left out."""
     roots, paths = [], []
     for arg in args:
         root, hits = _expand(arg)
-        roots.append(root.resolve())
-        paths += [h.resolve() for h in hits]
-    out = Path(out_dir).resolve() if out_dir is not None else None
+        roots.append(Path(os.path.abspath(root)))  # absolute, links kept: every hit lies below its root
+        paths += [Path(os.path.abspath(h)) for h in hits]
+    out = Path(os.path.abspath(out_dir)) if out_dir is not None else None
     if out is not None:
         paths = [p for p in paths if out != p and out not in p.parents]
     if not paths:
         raise HoeError("no recordings to process (every one found lies inside the output folder)")
     base = Path(os.path.commonpath([str(r) for r in roots]))
     recordings: dict[str, Recording] = {}
-    for p in dict.fromkeys(paths):  # each path once, first-seen order
-        key = p.relative_to(base).as_posix() if base in p.parents else p.name
-        other = recordings.get(key)
-        if other is not None:
-            raise HoeError(f"{other.source} and {p} would write the same outputs ({key}): give their common "
-                           "parent folder, or run them in two batches")
+    for p in dict.fromkeys(paths):  # each path once, first-seen order; below one base, keys are unique
+        key = p.relative_to(base).as_posix()
         size, mtime = _stat(p)
         recordings[key] = Recording(str(p), recording_kind(p) or "video", key, size, mtime)
     return [recordings[k] for k in sorted(recordings)]
