@@ -45,6 +45,7 @@ from that pool there is no global state: two Pipelines are two independent strea
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.detect.load import check_detector_file, load_detector
+from runtime.engine import AutoRun
 from runtime.errors import HoeError
 from runtime.hoe.crop import cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
@@ -155,16 +157,21 @@ class Pipeline:
         self.device = device
         if isinstance(detector, (str, Path)):
             check_detector_file(detector)  # both files' kinds before either engine opens (or probes) one
+        # --device auto: the HOE file's choice first, the detector's on the engines it leaves, one line for both
+        auto_run = AutoRun() if device == "auto" else None
         if isinstance(hoe_model, (str, Path)):
             hoe_model = HoeEstimator(hoe_model, device=device, shared_pool=c.shared_pool,
-                                     warn_untrained=warn_untrained, threads=c.threads, max_batch=c.max_batch)
+                                     warn_untrained=warn_untrained, threads=c.threads, max_batch=c.max_batch,
+                                     auto_run=auto_run)
         self.estimator: HoeEstimator = hoe_model
         if detector is None:
             raise HoeError("a person source is needed: a person detector model (--detector) or a boxes file "
                            "(--boxes)")
         if isinstance(detector, (str, Path)):
             detector = load_detector(detector, score_thr=c.low_score_thr, nms_thr=c.nms_thr, device=device,
-                                     shared_pool=c.shared_pool, threads=c.threads)
+                                     shared_pool=c.shared_pool, threads=c.threads, auto_run=auto_run)
+        if auto_run is not None and auto_run.line():
+            print(auto_run.line(), file=sys.stderr, flush=True)
         if not isinstance(detector, PersonSource):
             raise HoeError(f"the person source must be a detector file or a PersonSource (called with a Frame, "
                            f"returning Detections; with a warmup method), got {type(detector).__name__}")

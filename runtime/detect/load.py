@@ -39,12 +39,13 @@ KNOWN_KINDS = ("YOLOX (official release .onnx, output [1,N,85])",
 
 
 def load_detector(path, score_thr: float = 0.3, nms_thr: float = 0.45, device: str = "cpu",
-                  shared_pool: bool = False, threads: int | None = None) -> PersonDetector:
+                  shared_pool: bool = False, threads: int | None = None, auto_run=None) -> PersonDetector:
     """The detector for a detector file, opened on ``device``: its kind is recognised from the file (module
-    docstring), or the file is refused with a HoeError saying what it is and which kinds are known."""
+    docstring), or the file is refused with a HoeError saying what it is and which kinds are known.
+    ``auto_run``: under ``device="auto"``, the pipeline's choices (``runtime.engine.session.make_session``)."""
     path = Path(path)
     check_detector_file(path)
-    session = make_session(path, device, shared_pool=shared_pool, threads=threads)
+    session = make_session(path, device, shared_pool=shared_pool, threads=threads, auto_run=auto_run)
     kind = detector_kind(session, path)
     cls = {"ultralytics": UltralyticsDetector, "rtmdet": RtmdetDetector}.get(kind)
     if cls is not None:

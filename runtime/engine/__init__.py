@@ -7,7 +7,8 @@ isa.py names the CPU's instruction-set class. The engine knows files only throug
 docs/cpu_paths.md, docs/runtime.md.
 
 Exports to the other wings: the engine seam (``Session``, ``make_session``, ``DEVICES``: the detectors and the
-HOE estimator run on it); ``check_onnx_file`` and ``read_metadata`` (onnx_file.py: a file's kind and metadata
+HOE estimator run on it; ``AutoRun``: one pipeline's ``--device auto`` choices, said in one line);
+``check_onnx_file`` and ``read_metadata`` (onnx_file.py: a file's kind and metadata
 read without an engine, so bad input is refused before any engine sees it).
 """
 
@@ -17,6 +18,7 @@ read without an engine, so bad input is refused before any engine sees it).
 from runtime import lazy_exports  # noqa: E402
 
 __getattr__, __all__ = lazy_exports(__name__, {
+    "AutoRun": "runtime.engine.auto",
     "DEVICES": "runtime.engine.session",
     "Session": "runtime.engine.session",
     "check_onnx_file": "runtime.engine.onnx_file",

@@ -26,9 +26,10 @@ is docs/cpu_paths.md. Steps:
    measured table ``SPEED`` for this ISA class;
 4. one line on stderr says what was chosen and why (``AutoChoice.line``).
 
-A file that is not a Part-HOE model (a person detector) has no variants: under ``auto`` it runs on the engine
-the HOE model was given in this process (two engines' thread pools compete for the same cores: measured,
-bench/README.md, "3 persons, OpenVINO HOE + onnxruntime detector"); on its own it is probed like one.
+A file that is not a Part-HOE model (a person detector) has no variants: beside a HOE model (an ``AutoRun``)
+it is probed on the engines the HOE choice leaves (``engines_left``: one CPU engine's thread pool per process,
+as two compete for the same cores: measured, bench/README.md, "3 persons, OpenVINO HOE + onnxruntime
+detector"), and ``AutoRun.line`` says both choices in one line; on its own it is probed like a model.
 
 Portability: nothing here is x86-only. The ISA class only orders the table and says which choices are
 distinct; the probe, on any CPU, is what decides.
@@ -354,15 +355,45 @@ def describe(winner: Candidate, cands: list[Candidate], times: dict, left: list[
     return line
 
 
-_LAST_HOE_DEVICE: list[str] = []  # the engine the last Part-HOE file got under auto in this process
+def engines_left(hoe_device: str, devices: list[str]) -> list[str]:
+    """The engines a detector may be probed on beside a HOE model on ``hoe_device``: one CPU engine's thread
+    pool per process (two pools compete for the same cores: bench/README.md, "3 persons, OpenVINO HOE +
+    onnxruntime detector"), so onnxruntime with an onnxruntime HOE, OpenVINO f32 with an OpenVINO HOE; a GPU
+    HOE leaves every CPU engine free. The GPU stays a choice where there is one."""
+    cpu_side = {"cpu": ["cpu"], "openvino": ["openvino-f32"], "openvino-f32": ["openvino-f32"]}
+    keep = cpu_side.get(hoe_device, [d for d in devices if d != "cuda"])
+    return [d for d in devices if d in keep or d == "cuda"]
+
+
+@dataclass
+class AutoRun:
+    """One pipeline's ``--device auto``: the HOE file is chosen first, then the detector among the engines that
+    choice leaves (``engines_left``); ``line`` says both in one line. Passed by the caller that opens both
+    models (``runtime.pipeline.Pipeline``), so nothing is remembered between pipelines."""
+
+    hoe: AutoChoice | None = None
+    detector: AutoChoice | None = None
+
+    def add(self, choice: AutoChoice, hoe: bool) -> None:
+        if hoe:
+            self.hoe = choice
+        else:
+            self.detector = choice
+
+    def line(self) -> str:
+        parts = [c.line.removeprefix("--device auto: ") for c in (self.hoe, self.detector) if c is not None]
+        if self.hoe is not None and self.detector is not None:
+            parts = [f"HOE {parts[0]}", f"detector {parts[1]}"]
+        return "--device auto: " + " | ".join(parts) if parts else ""
 
 
 def resolve(path: str | Path, open_session, *, threads: int | None = None, cpu: CpuInfo | None = None,
             have_openvino: bool | None = None, have_cuda: bool | None = None, cache: ProbeCache | None = None,
-            probe: bool | None = None, runs: int = PROBE_RUNS) -> AutoChoice:
+            probe: bool | None = None, runs: int = PROBE_RUNS, run: AutoRun | None = None) -> AutoChoice:
     """Choose for ``path`` (module docstring). ``open_session(path, device)`` opens a candidate as the run will
     (``make_session`` with the caller's settings). The probe's sessions are closed, except the winner's, which
-    is returned in ``AutoChoice.session`` to be used as is (when it is also the fastest probed now)."""
+    is returned in ``AutoChoice.session`` to be used as is (when it is also the fastest probed now). ``run``:
+    the pipeline's choices so far; a detector after its HOE model is probed on the engines that one leaves."""
     path = Path(path)
     cpu = cpu or host_cpu()
     if have_openvino is None:
@@ -373,10 +404,10 @@ def resolve(path: str | Path, open_session, *, threads: int | None = None, cpu: 
         have_cuda = "CUDAExecutionProvider" in ort.get_available_providers()
     devices = engines(cpu, have_openvino, have_cuda)
     hoe = is_part_hoe(read_metadata(path))
-    if not hoe and _LAST_HOE_DEVICE:
-        device = {"openvino": "openvino-f32"}.get(_LAST_HOE_DEVICE[-1], _LAST_HOE_DEVICE[-1])
-        return AutoChoice(path, device, f"--device auto: {path.name} on {device}, the engine of the HOE model "
-                                        "(two engines would compete for the cores)")
+    beside = None
+    if not hoe and run is not None and run.hoe is not None:
+        beside = run.hoe.device
+        devices = engines_left(beside, devices)
     cands, left = candidates(path, devices, cpu.isa_class)
     probe = (os.environ.get("PARTHOE_DEVICE_PROBE", "1") != "0") if probe is None else probe
     times: dict[str, dict[int, float]] = {}
@@ -415,13 +446,16 @@ def resolve(path: str | Path, open_session, *, threads: int | None = None, cpu: 
         return AutoChoice(path, "cpu", f"--device auto: {path.name} on cpu (onnxruntime): no faithful candidate "
                                        f"({', '.join(left) or 'none found'}); running the given file as is")
     winner = choose(cands, times, cpu.isa_class)
-    if hoe:
-        _LAST_HOE_DEVICE.append(winner.device)
-    choice = AutoChoice(winner.path, winner.device, describe(winner, cands, times, left, cpu, how), times,
-                        sessions.pop(winner.key, None), chunk_for(times.get(winner.key, {})))
+    line = describe(winner, cands, times, left, cpu, how)
+    if beside is not None:
+        line += f"; on the engines the HOE model's {beside} leaves ({', '.join(d for d in devices if d != 'openvino')})"
+    choice = AutoChoice(winner.path, winner.device, line, times, sessions.pop(winner.key, None),
+                        chunk_for(times.get(winner.key, {})))
     sessions.clear()
+    if run is not None:
+        run.add(choice, hoe)
     return choice
 
 
-__all__ = ["AutoChoice", "Candidate", "ProbeCache", "SPEED", "cache_dir", "candidates", "choose",
-           "describe", "eligibility", "family", "file_kind", "read_metadata", "resolve", "table_order"]
+__all__ = ["AutoChoice", "AutoRun", "Candidate", "ProbeCache", "SPEED", "cache_dir", "candidates", "choose",
+           "describe", "eligibility", "engines_left", "family", "file_kind", "read_metadata", "resolve", "table_order"]

@@ -195,11 +195,13 @@ class ChunkedSession:
 
 def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = False,
                  sess_options: ort.SessionOptions | None = None, threads: int | None = None,
-                 max_static_batches: int | None = None) -> Session:
+                 max_static_batches: int | None = None, auto_run=None) -> Session:
     """Open a model file on ``device`` (one of DEVICES). Missing files, directories, non-ONNX files and an
     unusable CUDA provider are HoeErrors. ``threads``: the engine's thread count (OpenVINO's
     INFERENCE_NUM_THREADS; for onnxruntime the size of the shared pool when it is first made, or the session's
-    own pool); ``max_static_batches`` is an OpenVINO setting (runtime/engine/openvino.py)."""
+    own pool); ``max_static_batches`` is an OpenVINO setting (runtime/engine/openvino.py). ``auto_run``: an
+    ``auto.AutoRun`` that collects a pipeline's choices under ``auto`` and says them in one line (the caller
+    prints ``auto_run.line()``); without it the choice is said here."""
     path = Path(path)
     if path.is_dir():
         raise HoeError(f"{path} is a directory; give the path of an .onnx model file")
@@ -212,8 +214,9 @@ def make_session(path: str | Path, device: str = "cpu", shared_pool: bool = Fals
         def open_one(p, d):
             return make_session(p, d, shared_pool=shared_pool, sess_options=sess_options, threads=threads,
                                 max_static_batches=max_static_batches)
-        choice = resolve(path, open_one, threads=threads)
-        print(choice.line, file=sys.stderr, flush=True)
+        choice = resolve(path, open_one, threads=threads, run=auto_run)
+        if auto_run is None:
+            print(choice.line, file=sys.stderr, flush=True)
         session = choice.session or open_one(choice.path, choice.device)
         return ChunkedSession(session, choice.chunk) if choice.chunk else session
     if device in OPENVINO_DEVICES:

@@ -295,14 +295,31 @@ def test_unwritable_cache_is_said_and_the_run_goes_on(tmp_path):
     assert choice.path.name == "m.int8.onnx" and "not writable" in choice.line
 
 
-def test_detector_follows_the_hoe_engine(tmp_path, monkeypatch):
-    monkeypatch.setattr(auto, "_LAST_HOE_DEVICE", ["openvino"])
+def test_detector_is_probed_on_the_engines_the_hoe_choice_leaves(tmp_path):
+    """One CPU engine's thread pool per process: an OpenVINO HOE leaves OpenVINO f32 to the detector, an
+    onnxruntime HOE onnxruntime; a GPU HOE leaves every engine, and then the detector is probed."""
     det = tmp_path / "det.onnx"
-    det.write_bytes(b"")  # not a Part-HOE file: no family, no probe
-    choice = auto.resolve(det, lambda p, d: pytest.fail("no probe for a detector after the HOE"),
-                          cpu=parse_cpuinfo(SAPPHIRE_RAPIDS, machine="x86_64", cpus=2), have_openvino=True,
-                          have_cuda=False)
-    assert choice.device == "openvino-f32" and "the engine of the HOE model" in choice.line
+    det.write_bytes(b"")  # not a Part-HOE file: no family
+    spr = parse_cpuinfo(SAPPHIRE_RAPIDS, machine="x86_64", cpus=2)
+    assert auto.engines_left("openvino", ["cpu", "openvino-f32", "openvino"]) == ["openvino-f32"]
+    assert auto.engines_left("openvino-f32", ["cpu", "openvino-f32", "cuda"]) == ["openvino-f32", "cuda"]
+    assert auto.engines_left("cpu", ["cpu", "openvino-f32", "openvino"]) == ["cpu"]
+    assert auto.engines_left("cuda", ["cpu", "openvino-f32", "openvino", "cuda"]) == ["cpu", "openvino-f32",
+                                                                                      "openvino", "cuda"]
+    for hoe_device, want in (("openvino", "openvino-f32"), ("cpu", "cpu")):
+        hoe = auto.AutoChoice(tmp_path / "m.onnx", hoe_device, f"--device auto: m.onnx on {hoe_device}")
+        run = auto.AutoRun(hoe=hoe)
+        choice = auto.resolve(det, lambda p, d: pytest.fail("one engine left: nothing to probe"), cpu=spr,
+                              have_openvino=True, have_cuda=False, run=run)
+        assert choice.device == want and run.detector is choice
+        assert run.line().startswith(f"--device auto: HOE m.onnx on {hoe_device} | detector det.onnx on {want} ")
+        assert f"the engines the HOE model's {hoe_device} leaves ({want})" in run.line()
+    run = auto.AutoRun(hoe=auto.AutoChoice(tmp_path / "m.onnx", "cuda", "--device auto: m.onnx on cuda"))
+    speed = {"cpu": 6.0, "openvino-f32": 2.0, "cuda": 4.0}
+    choice = auto.resolve(det, lambda p, d: SleepySession(p, d, speed[d]), cpu=spr, have_openvino=True,
+                          have_cuda=True, cache=ProbeCache(tmp_path / "c"), probe=True, runs=1, run=run)
+    assert choice.device == "openvino-f32" and set(choice.times) == {f"det.onnx on {d}" for d in speed}
+    assert auto.AutoRun().line() == "" and auto.AutoRun(detector=choice).line() == choice.line
 
 
 def test_lone_variant_without_verdict_runs_as_given(tmp_path):
@@ -317,7 +334,6 @@ def test_make_session_auto_end_to_end(tmp_path, monkeypatch, capsys):
     from runtime.engine.session import make_session
 
     monkeypatch.setenv("PARTHOE_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(auto, "_LAST_HOE_DEVICE", [])
     fp32 = tiny_hoe_model(tmp_path / "m.onnx", width=1)
     slow = tiny_hoe_model(tmp_path / "m.int8.onnx", "int8", "cpu=fail", quantization="dynamic u8")
     sess = make_session(fp32, "auto")
@@ -387,3 +403,24 @@ def test_an_engine_that_fails_here_is_left_out_not_fatal(tmp_path):
         ["cpu", "openvino-f32"]
     assert auto.engines(parse_cpuinfo(SAPPHIRE_RAPIDS, "x86_64", 2), True, True) == \
         ["cpu", "openvino-f32", "openvino", "cuda"]
+
+
+def test_hoe_infer_says_both_choices_in_one_line(tmp_path, small_video):
+    """hoe-infer under auto with a HOE family and a detector: one line on stderr names both choices."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import REPO
+    from yolox_stub import build_yolox_stub
+
+    fp32 = tiny_hoe_model(tmp_path / "m.onnx", width=1)
+    det = build_yolox_stub(tmp_path / "det.onnx", 416, persons=[(100, 50, 180, 230, 0.9)], frame_hw=(240, 320))
+    env = dict(os.environ, PARTHOE_DEVICE="auto", PARTHOE_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "--video", str(small_video), "--model", str(fp32),
+                           "--detector", str(det), "--output-json", str(tmp_path / "o.jsonl"), "--quiet"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    lines = [t for t in proc.stderr.splitlines() if t.startswith("--device auto")]
+    assert len(lines) == 1 and lines[0].startswith("--device auto: HOE m.onnx on ")
+    assert " | detector det.onnx on cpu " in lines[0]
