@@ -190,13 +190,11 @@ def _run_todo(args, todo, manifest, out_dir, options, kinds, files, opt_sha, mod
         scheduler = Scheduler(ray, jobs, args.cpus_per_task, args.retries, on_start, on_finish, on_poll)
         try:
             scheduler.run()
-        except BaseException:
+        finally:  # what was cancelled (Ctrl-C, or a usage error) did not run to its end
             for r in todo:
                 if manifest.entries[r.key].state == "running":
                     manifest.entries[r.key].state = "pending"
             manifest.save()
-            raise
-        finally:
             progress.close()
         result.usage_error = scheduler.usage_error
     finally:
