@@ -58,6 +58,16 @@ def check_output_path(path: str | Path, what: str, inputs: tuple = ()) -> Path:
     return p
 
 
+def check_video_output_path(path: str | Path, inputs: tuple = ()) -> Path:
+    """``check_output_path`` for ``--output-video``, and a name whose suffix picks one of
+    ``AnnotatedVideoWriter.CONTAINERS``."""
+    p = check_output_path(path, "video output", inputs)
+    if p.suffix.lower() not in AnnotatedVideoWriter.CONTAINERS:
+        raise HoeError(f"cannot write video output {p}: name it {', '.join(AnnotatedVideoWriter.CONTAINERS)} "
+                       "(the container follows the name)")
+    return p
+
+
 class JsonLinesWriter:
     """One JSON object per frame (``FrameResult.to_json()``), each line flushed as soon as it is written, so an
     interrupted run leaves a file whose every line is complete. ``"-"`` writes to ``stream`` (stdout).
@@ -193,7 +203,7 @@ class AnnotatedVideoWriter:
     stage = "draw"  # drawing and encoding
 
     def __init__(self, path: str | Path, fps: float, size_wh: tuple[int, int], untrained: bool = False):
-        self.path = check_output_path(path, "video output")
+        self.path = check_video_output_path(path)
         try:
             import av  # here, not at the top: only a run that writes a video loads FFmpeg's libraries (70 ms)
         except ImportError:
@@ -203,9 +213,6 @@ class AnnotatedVideoWriter:
         self.untrained = untrained
         if self.size[0] <= 0 or self.size[1] <= 0:
             raise HoeError(f"cannot write video output {self.path}: the source reports no frame size")
-        if self.path.suffix.lower() not in self.CONTAINERS:
-            raise HoeError(f"cannot write video output {self.path}: name it {', '.join(self.CONTAINERS)} "
-                           "(the container follows the name)")
         self._muxer, options = self.CONTAINERS[self.path.suffix.lower()]
         rate = Fraction(float(fps) if fps and fps > 0 else 10.0).limit_denominator(1001)
         self._errors = (OSError, av.FFmpegError)  # a refused write comes back as either, after FFmpeg's trailer

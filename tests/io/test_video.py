@@ -10,7 +10,7 @@ import pytest
 from runtime.errors import HoeError
 from runtime.io.draw import draw_frame, heading_vector
 from runtime.io.sources import PrefetchSource, StreamBrokenError, open_source
-from runtime.io.writers import AnnotatedVideoWriter, JsonLinesWriter, check_output_path
+from runtime.io.writers import AnnotatedVideoWriter, JsonLinesWriter, check_output_path, check_video_output_path
 from runtime.types import Frame, FrameResult, PersonResult
 
 from conftest import BACKGROUND, SMALL_VIDEO_FRAMES, small_video_box, small_video_frame
@@ -320,6 +320,10 @@ def test_annotated_video_writer_errors(tmp_path):
     with pytest.raises(HoeError, match=r"cannot write video output .*a\.webm: name it \.mp4, \.m4v, \.mov, \.mkv"):
         AnnotatedVideoWriter(tmp_path / "a.webm", 10, (320, 240))
     assert not (tmp_path / "a.webm").exists()
+    # the same check before any processing (hoe-infer runs it on its arguments)
+    with pytest.raises(HoeError, match=r"a\.webm: name it"):
+        check_video_output_path(tmp_path / "a.webm")
+    assert check_video_output_path(tmp_path / "a.MKV") == tmp_path / "a.MKV"
 
 
 # ------------------------------------------------------------------------------------------ drawing
