@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
 from pathlib import Path
 
 import pytest
@@ -158,3 +159,76 @@ def test_progress_line_rate_and_eta(monkeypatch):
     assert stream.getvalue().strip() == ("hoe-batch: 3/8 done, 2 running, 1 failed | 50.0 FPS over all workers | "
                                          "10s elapsed, ETA 36s")
     assert (duration(59.6), duration(61), duration(3725)) == ("1m00s", "1m01s", "1h02m")
+
+
+class FakeRay:
+    """Stands in for the ``ray`` module where the Scheduler calls it (remote, options, wait, get, nodes, cancel),
+    with Ray's own exception classes; each submitted attempt runs ``attempt(job, options)`` at once, whose
+    return value or exception is what ``ray.get`` gives."""
+
+    NODES = ("a" * 56, "b" * 56)
+
+    def __init__(self, attempt):
+        import ray.exceptions
+
+        self.exceptions, self.attempt, self.submitted = ray.exceptions, attempt, []
+
+    def remote(self, fn):
+        fake = self
+
+        class Remote:
+            def options(self, **options):
+                class Bound:
+                    def remote(self, job):
+                        fake.submitted.append(options)
+                        try:
+                            return ("ok", fake.attempt(job, options))
+                        except Exception as e:
+                            return ("raise", e)
+
+                return Bound()
+
+        return Remote()
+
+    def nodes(self):
+        return [{"NodeID": n, "Alive": True, "Resources": {"CPU": 1.0}} for n in self.NODES]
+
+    def wait(self, refs, num_returns, timeout):
+        return list(refs), []
+
+    def get(self, ref, timeout=None):
+        kind, value = ref
+        if kind == "raise":
+            raise value
+        return value
+
+    def cancel(self, ref, force=False):
+        pass
+
+
+def test_a_dying_worker_is_retried_elsewhere_then_failed_with_the_reason(tmp_path):
+    ray = pytest.importorskip("ray")  # the optional [batch] extra: its exceptions and scheduling strategy
+
+    from runtime.batch.schedule import Scheduler
+    from runtime.batch.task import Job
+
+    job = Job("a.mp4", "video", "/r/a.mp4", {"json": str(tmp_path / "a.mp4.jsonl")}, "", {}, {})
+    left = []
+
+    def dies_on_node_a(j, options):  # starts (claim + a partial output), then its worker dies
+        j.claim().write_text(json.dumps({"node_id": FakeRay.NODES[0], "pid": 1}))
+        touch(j.temps()["json"], b'{"frame": 0}\n')
+        left.extend(j.leftovers())
+        raise ray.exceptions.WorkerCrashedError()
+
+    fake = FakeRay(dies_on_node_a)
+    finished = []
+    Scheduler(fake, [job], cpus_per_task=1, retries=2, on_start=lambda *a: None, on_finish=finished.append,
+              on_poll=lambda live: None).run()
+    assert len(fake.submitted) == 3  # the first attempt and two retries
+    assert "scheduling_strategy" not in fake.submitted[0]
+    assert [o["scheduling_strategy"].node_id for o in fake.submitted[1:]] == [FakeRay.NODES[1]] * 2
+    assert all(o["scheduling_strategy"].soft and o["max_retries"] == 0 for o in fake.submitted[1:])
+    [f] = finished
+    assert (f.state, f.attempts, f.error) == ("failed", 3, "its worker died (killed, or crashed) (3 attempts)")
+    assert left and not any(p.exists() for p in left)  # every attempt's temporary output and claim removed
