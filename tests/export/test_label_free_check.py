@@ -12,22 +12,15 @@ import shutil
 import numpy as np
 import onnx
 import pytest
+from test_fidelity import outputs  # one-hot rows at given bins (they decode exactly to 5 * bin)
 
-from export.fidelity import LabelFreeTolerance, ModelOutputs, compare, discordant_pairs, label_free
+from export.fidelity import LabelFreeTolerance, compare, discordant_pairs, label_free
 from export.footage import BLOCK_FRAMES, Footage, footage_crops
 from runtime.errors import HoeError
-from runtime.hoe.estimator import decode_orientation
 
 from conftest import REPO, SMALL_VIDEO_FRAMES, small_video_box, small_video_frame, write_video
 
 DEMO = REPO / "models" / "demo_tiny.onnx"
-
-
-def outputs(bins, conf) -> ModelOutputs:
-    p = np.zeros((len(bins), 72))
-    p[np.arange(len(bins)), bins] = 1.0
-    deg, cont = decode_orientation(p)
-    return ModelOutputs(p, np.asarray(conf, np.float64), deg, cont, 5.0)
 
 
 def test_label_free_figures_hand_computed():
@@ -37,7 +30,8 @@ def test_label_free_figures_hand_computed():
     assert lf["n"] == 4 and lf["flip_rate"] == pytest.approx(0.25)
     assert lf["continuous_mean_deg"] == pytest.approx((0 + 5 + 0 + 180) / 4)
     assert lf["official_mean_deg"] == pytest.approx((0 + 5 + 0 + 180) / 4)
-    assert lf["conf_change_mean"] == pytest.approx((0 + 0.1 + 0.05 + 0) / 4) and lf["conf_change_max"] == pytest.approx(0.1)
+    assert lf["conf_change_mean"] == pytest.approx((0 + 0.1 + 0.05 + 0) / 4)
+    assert lf["conf_change_max"] == pytest.approx(0.1)
     # fp32 orders all 6 pairs (every gap >= 0.1); the variant reverses one: (0.8, 0.7) -> (0.7, 0.75)
     assert lf["conf_discordant"] == pytest.approx(1 / 6)
     ok, failed = LabelFreeTolerance().check({"label_free": lf})
