@@ -90,6 +90,25 @@ def _video_of(clip: Path) -> Path:
     return clip / json.loads((clip / "gt.json").read_text())["video"]
 
 
+def model_key(model: Path) -> str:
+    """The records' cache key of a model file: the hash of its graph and weights without the metadata (the
+    filter settings stored there do not change what the model outputs)."""
+    import onnx
+
+    proto = onnx.load(str(model))
+    del proto.metadata_props[:]
+    return hashlib.sha256(proto.SerializeToString(deterministic=True)).hexdigest()[:12]
+
+
+def model_grid_settings(model: Path) -> dict:
+    """The grid filter settings the model's metadata asks for (runtime.hoe.temporal_filters.grid_settings)."""
+    import onnx
+
+    from runtime.hoe.temporal_filters import grid_settings
+
+    return grid_settings({p.key: p.value for p in onnx.load(str(model)).metadata_props})
+
+
 def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_kw) -> dict:
     """Run the real pipeline on one clip (see the module docstring, step 2); cached next to the clip per model
     file and filter."""
@@ -97,7 +116,7 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
     from runtime.io.sources import VideoFileSource
     from runtime.pipeline import Pipeline, PipelineConfig
 
-    key = hashlib.sha256(model.read_bytes()).hexdigest()[:12]
+    key = model_key(model)
     code = hashlib.sha256(b"".join((Path(__file__).parent.parent / "runtime" / f).read_bytes()
                                    for f in ("hoe/temporal.py", "hoe/temporal_filters.py", "hoe/grid_filter.py",
                                              "robot/walking.py"))).hexdigest()[:8]
@@ -319,6 +338,10 @@ def main(argv=None) -> int:
         except ValueError:
             print(f"error: --set {item!r} is not KIND.KEY=VALUE", file=sys.stderr)
             return 2
+    model_kw = model_grid_settings(args.model)
+    if model_kw:
+        print(f"[temporal] {args.model}: grid settings from its metadata {model_kw}", file=sys.stderr)
+    filter_kw["grid"] = {**model_kw, **filter_kw.get("grid", {})}
     t0 = time.time()
     recorded = []
     if args.world == "motion":

@@ -14,8 +14,18 @@ temperature scaling, on the filter's own likelihood form):
 t_i the bin nearest crop i's label, beta over a log grid (``TEMPER_GRID``). A model whose distribution is
 sharper than its errors (confident and wrong) gets a small beta, a blurred one a large beta.
 
-Stored as metadata key ``heading_temper`` (``METADATA_KEY``, beta* as text) with ``heading_temper_source`` (how
-many crops, their MAE). The runtime reads it (runtime/hoe/temporal_filters.py ``model_temper``); a file without
+beta* alone does not say how much of the model's error lasts from frame to frame: a weak model is wrong the
+same way for many frames, and a filter that multiplies its frames as independent evidence grows sure of the
+wrong heading. What the filter uses is a rule on the information one frame gives at beta*,
+I = mean_i log(N L_{i, t_i} / sum_j L_{i, j}) nats (0 for a model that knows nothing): the shipped demo model
+gives I_ref = 1.6 nats and is served best by beta 2.5 (the grid filter's default), and on the motion tuning clips
+weaker models of the same recipe (I = 0.36 and 0.67) were served best near 2.5 (I / I_ref)^2 (0.12 and 0.42;
+bench.temporal --tuning), so
+
+    heading_temper = 2.5 min(1, I / I_ref)^2.
+
+Stored as metadata key ``heading_temper`` (``METADATA_KEY``) with ``heading_temper_source`` (how many crops,
+beta*, I and the MAE). The runtime reads it (runtime/hoe/temporal_filters.py ``model_temper``); a file without
 it gets the grid filter's conservative default. The export hook (export/to_onnx.py, after the parity check):
 ``filter_calibration.write_metadata(onnx_path, calibrate(onnx_path, check_set))``.
 """
@@ -27,10 +37,17 @@ from pathlib import Path
 import numpy as np
 
 from runtime.errors import CommandParser, HoeError, guarded_main
+from runtime.hoe.temporal_filters import HEADING_TEMPER_KEY
 
-METADATA_KEY = "heading_temper"
+METADATA_KEY = HEADING_TEMPER_KEY
 SOURCE_KEY = "heading_temper_source"
 TEMPER_GRID = np.geomspace(0.1, 10.0, 81)
+TEMPER_REF, INFO_REF = 2.5, 1.6  # the grid filter's default tempering and the shipped model's I (nats)
+
+
+def filter_temper(info_nats: float) -> float:
+    """The rule of the module docstring: 2.5 min(1, I / I_ref)^2, at least 0.05."""
+    return max(0.05, TEMPER_REF * min(1.0, max(float(info_nats), 0.0) / INFO_REF) ** 2)
 
 
 def fit_temper(probs, conf, true_deg, bin_offset_deg: float = 0.0, floor: float = 0.01, min_conf: float = 0.05,
@@ -79,11 +96,13 @@ def model_outputs(onnx_path, data_dir, protocol: str = "full"):
 def calibrate(onnx_path, data_dir) -> dict[str, str]:
     """The metadata entries (``METADATA_KEY``, ``SOURCE_KEY``) for a model measured on ``data_dir``."""
     probs, conf, labels, offset = model_outputs(onnx_path, data_dir)
-    beta, _ = fit_temper(probs, conf, labels, offset)
+    beta, scores = fit_temper(probs, conf, labels, offset)
+    info = float(scores.max() + np.log(probs.shape[1]))
     width = 360.0 / probs.shape[1]
     top = probs.argmax(axis=1) * width + offset
     mae = float(np.mean(np.abs((top - labels + 180.0) % 360.0 - 180.0)))
-    return {METADATA_KEY: f"{beta:.3g}", SOURCE_KEY: f"{len(labels)} labelled crops, argmax MAE {mae:.1f} deg"}
+    return {METADATA_KEY: f"{filter_temper(info):.3g}",
+            SOURCE_KEY: f"{len(labels)} labelled crops: beta* {beta:.3g}, I {info:.3f} nats, argmax MAE {mae:.1f} deg"}
 
 
 def write_metadata(onnx_path, entries: dict[str, str]) -> None:

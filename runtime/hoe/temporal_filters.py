@@ -37,6 +37,19 @@ DEFAULT_TEMPORAL = "grid"  # chosen on bench.temporal's clips: bench/README.md, 
 # as its bound), not the default.
 DEFAULT_HOE_SCHEDULE = "all"
 KALMAN_GATE_CHI2 = 6.63  # the every-frame filter's outlier gate when none is set (chi-square, df 1, 99 %)
+HEADING_TEMPER_KEY = "heading_temper"  # ONNX metadata: the grid filter's tempering for this model
+# (export/filter_calibration.py measures it); a file without it gets GridHeadingFilter's default (2.5, the
+# shipped demo model's setting, which has no such entry)
+
+
+def grid_settings(props: dict[str, str]) -> dict[str, float]:
+    """The grid filter settings a model's metadata asks for (``make_smoother``'s grid keywords): its
+    ``heading_temper`` when it is a positive number, else nothing (the defaults)."""
+    try:
+        temper = float(props.get(HEADING_TEMPER_KEY, "nan"))
+    except (TypeError, ValueError):
+        return {}
+    return {"temper": temper} if temper > 0 and temper < 1e3 else {}
 
 
 @runtime_checkable

@@ -53,3 +53,21 @@ def test_metadata_round_trip(tmp_path):
     write_metadata(path, {METADATA_KEY: "3.5", SOURCE_KEY: "test"})
     props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert props == {"bins": "72", METADATA_KEY: "3.5", SOURCE_KEY: "test"}
+
+
+def test_filter_temper_rule_by_hand():
+    from export.filter_calibration import filter_temper
+
+    assert filter_temper(1.6) == pytest.approx(2.5)
+    assert filter_temper(3.0) == pytest.approx(2.5)  # never sharper than the shipped model's setting
+    assert filter_temper(0.8) == pytest.approx(2.5 * 0.25)
+    assert filter_temper(0.0) == pytest.approx(0.05) and filter_temper(-1.0) == pytest.approx(0.05)
+
+
+def test_runtime_reads_the_stored_temper_and_refuses_nonsense():
+    from runtime.hoe.temporal_filters import grid_settings, make_smoother
+
+    assert grid_settings({METADATA_KEY: "0.42"}) == {"temper": 0.42}
+    assert grid_settings({}) == {} and grid_settings({METADATA_KEY: "x"}) == {}
+    assert grid_settings({METADATA_KEY: "-1"}) == {} and grid_settings({METADATA_KEY: "nan"}) == {}
+    assert make_smoother("grid", **grid_settings({METADATA_KEY: "0.42"})).grid.temper == 0.42
