@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from runtime.engine import DEVICES
 from runtime.errors import HoeError
 from runtime.hoe import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL
-from runtime.robot.options import RobotOptions, build_robot_stage
+from runtime.robot import RobotOptions, build_robot_stage
 from runtime.track import RECOVERY_ON
 
 # name: (default, description). The type is the default's (bool, int, float, str, list of float).
