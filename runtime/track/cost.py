@@ -167,14 +167,30 @@ def recovery_cost(last, dets, pred=None, min_iou: float = 0.3, max_dist: float =
     return np.where(ok, dist, INFEASIBLE), hyp
 
 
-def assign(cost: np.ndarray):
-    """Hungarian matching on a cost matrix whose infeasible pairs cost ``INFEASIBLE``: first as many
-    acceptable pairs as possible, never a good pair traded for a forced bad one.
+def assign(cost: np.ndarray, unmatched: float | None = None):
+    """Hungarian matching on a cost matrix whose infeasible pairs cost ``INFEASIBLE``.
+
+    Without ``unmatched``: first as many acceptable pairs as possible, then the least total cost. With it, every
+    row and every column left unmatched costs ``unmatched`` (ByteTrack's ``lapjv(..., cost_limit)`` prices them
+    at half its gate): the matching minimises ``sum of the pairs' costs + unmatched * (rows + cols left)``, so a
+    pair costing more than ``2 * unmatched`` over the alternative is left out rather than forced. Solved exactly
+    as one square assignment: each row may take its own dummy column, each column its own dummy row, at that
+    price (dummy-dummy pairs free).
     Returns (pairs [(row, col)], unmatched rows, unmatched cols)."""
     n_t, n_d = cost.shape
     if n_t == 0 or n_d == 0:
         return [], list(range(n_t)), list(range(n_d))
-    rows, cols = linear_sum_assignment(cost)
+    if unmatched is None:
+        rows, cols = linear_sum_assignment(cost)
+    else:
+        big = np.full((n_t + n_d, n_d + n_t), INFEASIBLE)
+        big[:n_t, :n_d] = cost
+        big[np.arange(n_t), n_d + np.arange(n_t)] = unmatched
+        big[n_t + np.arange(n_d), np.arange(n_d)] = unmatched
+        big[n_t:, n_d:] = 0.0
+        r, c = linear_sum_assignment(big)
+        keep = (r < n_t) & (c < n_d)
+        rows, cols = r[keep], c[keep]
     pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if cost[i, j] < INFEASIBLE]
     mt = {i for i, _ in pairs}
     md = {j for _, j in pairs}

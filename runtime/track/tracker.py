@@ -22,7 +22,8 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
 2. high detections against the confirmed and lost tracks: Hungarian on 1 - score * sim (ByteTrack's
    score fusion) with ``sim`` the part-aware similarity of the predicted full-body box and the detection
    (an upper-body, legs or edge-cut box matches the matching part of the prediction), gated at
-   ``match_iou``; a lost track's cost (not its gate) is raised by ``lost_cost``, so in a contest of more
+   ``match_iou``, each track or detection left unmatched costing ``unmatched_cost`` (a pair is not forced
+   to match one more); a lost track's cost (not its gate) is raised by ``lost_cost``, so in a contest of more
    tracks than detections a track matched on the frame before keeps its person unless the lost one overlaps
    clearly better (a lost track left where its person was last seen no longer takes a passer-by's box);
 3. low detections against the tracks still unmatched (lost ones too, with ``low_lost``: this re-finds
@@ -112,6 +113,9 @@ class TrackerConfig:
     lost_cost: float = 0.2  # first stage: added to a lost track's cost (not its gate), so it takes a detection
     #   from a track matched on the frame before only with clearly more overlap (a ghost left behind does not);
     #   the same at every frame rate (scaled by frame_rate / 30 below 30 fps before issue 26's fourth round)
+    unmatched_cost: float = 0.6  # stage 2 counts each track and each detection it leaves unmatched as this cost
+    #   (ByteTrack's lapjv: half its gate, 0.4), so a forced poor pair is not taken to match one more (issue 35,
+    #   MOT17); 0 = off: as many pairs as the gate allows
     max_misses: int = 13  # a track with more consecutive frames than this without a match is removed (1.3 s,
     #   BoT-SORT's budget; 20 before issue 26's fourth round: real walkers, docs/tracking.md)
     recover_max_misses: int = 0  # recovery stage: tracks unmatched for fewer frames than this (10 before issue 26
@@ -132,7 +136,7 @@ class TrackerConfig:
             raise HoeError(f"need 0 <= low_thr <= high_thr, got {self.low_thr}, {self.high_thr}")
         for name in ("match_iou", "low_match_iou", "tentative_iou", "part_iou", "part_weight",
                      "recover_contain", "birth_margin", "part_crowd_ioa",
-                     "lost_cost"):
+                     "lost_cost", "unmatched_cost"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise HoeError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 < self.part_max < 1.0:
@@ -219,7 +223,7 @@ class Tracker:
 
         # step 2: high detections against the tracks with an id, part-aware, score-fused
         pool, high = self._match(pool, high, pred, boxes, scores if c.fuse_score else None, c.match_iou,
-                                 matches, lost_cost=c.lost_cost)
+                                 matches, lost_cost=c.lost_cost, unmatched=c.unmatched_cost or None)
         stage_ends = [len(matches)]
         # step 3: low detections against the tracks still unmatched
         second = [i for i in pool if self._tracks[i].state is TrackState.CONFIRMED
@@ -324,9 +328,11 @@ class Tracker:
             x[0:2] = centre + off * (limit / dist)
 
     def _match(self, rows: list[int], cols: list[int], pred, boxes, scores, gate: float, matches: list,
-               parts: bool | None = None, lost_cost: float = 0.0) -> tuple[list[int], list[int]]:
+               parts: bool | None = None, lost_cost: float = 0.0,
+               unmatched: float | None = None) -> tuple[list[int], list[int]]:
         """Hungarian between tracks ``rows`` and detections ``cols`` on 1 - sim (times the scores when
-        given), gated; ``lost_cost`` is added to the cost (not the gate) of lost tracks;
+        given), gated; ``lost_cost`` is added to the cost (not the gate) of lost tracks; ``unmatched``: the
+        price of a track or detection left unmatched (``cost.assign``);
         appends to ``matches`` and returns the unmatched (rows, cols)."""
         if not rows or not cols:
             return rows, cols
@@ -345,7 +351,7 @@ class Tracker:
         if lost_cost > 0:  # a lost track pays to take a detection from a track seen on the last frame
             lost = np.array([self._tracks[i].state is TrackState.LOST for i in rows])[:, None]
             cost = np.where(lost & (cost < INFEASIBLE), cost + lost_cost, cost)
-        pairs, rest_r, rest_c = assign(cost)
+        pairs, rest_r, rest_c = assign(cost, unmatched)
         matches += [(rows[i], cols[j], int(hyp[i, j])) for i, j in pairs]
         return [rows[i] for i in rest_r], [cols[j] for j in rest_c]
 
