@@ -155,7 +155,7 @@ def test_runtime_imports_without_export_bench_or_torch():
 
 HALL = {"__init__", "cli", "pipeline", "stream", "types", "errors", "geometry", "timing", "progress", "metrics",
         "contract"}
-WINGS = {"detect", "track", "hoe", "robot", "ros", "io", "engine"}
+WINGS = {"detect", "track", "hoe", "robot", "ros", "io", "engine", "batch"}
 
 
 def wing_violations(g: dict[str, set[str]]) -> list[str]:
@@ -230,4 +230,5 @@ def test_bench_top_level_holds_the_commands_and_its_packages_the_rest():
         commands = [p.name for p in libs
                     if MAIN_GUARD in p.read_text(encoding="utf-8") and not p.stem.endswith("_worker")]
         assert commands == [], f"bench.{pkg} holds a command: {commands}"
-    assert {p.parent.name for p in bench.glob("*/__init__.py")} == {"latency", "worlds", "tracking", "ros2"}
+    assert {p.parent.name for p in bench.glob("*/__init__.py")} == {"latency", "real_check", "worlds", "tracking",
+                                                                  "ros2"}

@@ -143,7 +143,7 @@ def run_recording(job: Job, threads: int | None = None, fetch: Callable[[object]
     """Run one attempt (module docstring). ``threads``: default the Ray task's CPUs (1 outside Ray);
     ``fetch``: how a shipped file's bytes are read (default ``ray.get``)."""
     from runtime.cli import MAX_IMAGE_PIXELS, run
-    from runtime.engine.auto import cache_dir
+    from runtime.engine import cache_dir
 
     start = time.perf_counter()
     # what hoe-infer's main sets for its process: FFmpeg quiet, no decoding of absurd image sizes

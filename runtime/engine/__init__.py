@@ -9,7 +9,8 @@ docs/cpu_paths.md, docs/runtime.md.
 Exports to the other wings: the engine seam (``Session``, ``make_session``, ``DEVICES``: the detectors and the
 HOE estimator run on it; ``AutoRun``: one pipeline's ``--device auto`` choices, said in one line);
 ``check_onnx_file`` and ``read_metadata`` (onnx_file.py: a file's kind and metadata
-read without an engine, so bad input is refused before any engine sees it).
+read without an engine, so bad input is refused before any engine sees it); ``cache_dir`` (where the
+probe cache lives: hoe-batch points each worker's there).
 """
 
 
@@ -20,6 +21,7 @@ from runtime import lazy_exports  # noqa: E402
 __getattr__, __all__ = lazy_exports(__name__, {
     "AutoRun": "runtime.engine.auto",
     "DEVICES": "runtime.engine.session",
+    "cache_dir": "runtime.engine.auto",
     "Session": "runtime.engine.session",
     "check_onnx_file": "runtime.engine.onnx_file",
     "make_session": "runtime.engine.session",
