@@ -25,9 +25,10 @@ Update with the model's distribution p (N bins) and confidence c:
   (a flip), so one flipped frame scales the current mode by ``floor`` at worst instead of removing it. When
   the distribution is not given, p_j = exp(-wrap(theta_j - z)^2 / (2 fallback_std^2)) around the angle z.
 
-Guard (it cannot run away from the evidence; ``guard_h`` > 0 turns it on): before each update, the evidence
-the frame gives for the filter's belief against "the heading could be anywhere" is the log predictive ratio of
-the model's own distribution (p normalised to sum 1; the fallback's Gaussian when p is not given)
+Guard (it cannot run away from the evidence; on by default, h = 4, k = 0.5, clip = 3; ``guard_h`` 0 turns it
+off): before each update, the evidence the frame gives for the filter's belief against "the heading could be
+anywhere" is the log predictive ratio of the model's own distribution (p normalised to sum 1; the fallback's
+Gaussian when p is not given)
   l_t = log( N sum_j m_j p_j )   (m the predicted heading marginal; a uniform belief gives l = 0),
 > 0 when the model puts its mass where the belief is, very negative when its mass is near another mode (a
 flip, or a lasting error the belief does not share). A one-sided CUSUM adds the shortfall, time-normalised to
@@ -80,7 +81,7 @@ class GridHeadingFilter:
                  floor: float = 0.01, min_conf: float = 0.05, half_window_deg: float = 60.0,
                  fallback_std_deg: float = 15.0, std_scale: float = 1.0, spread: str = "circle",
                  walk_kappa: float = 4.0, walk_floor: float = 0.02, walk_ref_speed_mps: float = 1.0,
-                 guard_h: float = 0.0, guard_k: float = 0.5, guard_clip: float = 3.0):
+                 guard_h: float = 4.0, guard_k: float = 0.5, guard_clip: float = 3.0):
         if bins < 8 or rate_cells < 0 or not dt > 0:
             raise ValueError(f"need bins >= 8, rate_cells >= 0, dt > 0; got {bins}, {rate_cells}, {dt}")
         self.dt, self.n, self.offset = float(dt), int(bins), float(bin_offset_deg)
