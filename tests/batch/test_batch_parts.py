@@ -232,3 +232,16 @@ def test_a_dying_worker_is_retried_elsewhere_then_failed_with_the_reason(tmp_pat
     [f] = finished
     assert (f.state, f.attempts, f.error) == ("failed", 3, "its worker died (killed, or crashed) (3 attempts)")
     assert left and not any(p.exists() for p in left)  # every attempt's temporary output and claim removed
+
+
+def test_version_and_a_bad_option(capsys):
+    from runtime.batch.cli import main
+    from runtime.errors import package_version
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0 and capsys.readouterr().out.strip() == f"hoe-batch {package_version()}"
+    with pytest.raises(SystemExit) as stop:
+        main(["--no-such-option"])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.startswith("usage: hoe-batch") and "hoe-batch: error: " in err
