@@ -171,3 +171,19 @@ def test_to_onnx_check_video_records_label_free_verdicts_and_refuses_bad_input(t
     refused(["--check-only", "--output", str(out), "--check-video", str(video), "--check-boxes", str(boxes)],
             "m.int8r.onnx is a variant of another model")
     assert {p.name: p.read_bytes() for p in tmp_path.glob("m*.onnx")} == before
+
+
+def test_footage_from_an_image_folder(tmp_path):
+    import cv2
+
+    from conftest import write_small_video_boxes
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(SMALL_VIDEO_FRAMES):
+        cv2.imwrite(str(folder / f"{i:04d}.png"), small_video_frame(i))
+    boxes = write_small_video_boxes(tmp_path / "b.jsonl", SMALL_VIDEO_FRAMES)
+    crops, text = footage_crops(Footage(images=folder, boxes=boxes), 100)
+    assert len(crops) == SMALL_VIDEO_FRAMES and "frames" in text  # one box a frame, every frame
+    with pytest.raises(HoeError, match="no person in .*frames in the frames kept for this step"):
+        footage_crops(Footage(images=folder, boxes=boxes), 100, part=1)  # 20 frames: all in the first block
