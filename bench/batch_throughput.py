@@ -9,7 +9,9 @@ each as the command a user runs (a new process, wall clock):
 
 1. ``loop``: ``for f in files: hoe-infer --video f ...`` (hoe-infer's default threads: one per core);
 2. ``batch 1x2``: hoe-batch on a local Ray runtime of 2 CPUs, 2 CPUs per task: one task at a time, 2 threads;
-3. ``batch 2x1``: the same runtime, 1 CPU per task: two tasks at once, 1 thread each.
+3. ``batch 2x1``: the same runtime, 1 CPU per task: two tasks at once, 1 thread each;
+4. ``batch 2x1 --address``: the same tasks on a head of 2 CPUs started beforehand with ``ray start --head``
+   (joining a running cluster: no runtime start in the batch's time).
 
 For each: wall seconds, frames per second over all files, and for the batches the time Ray adds per file:
 ``(wall - sum(task seconds) / tasks at once) / files``, where a task's seconds (the manifest's ``time_s``) are
@@ -24,8 +26,12 @@ and the load are printed with the table.
 """
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
+import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -90,13 +96,39 @@ def run_loop(videos: list[Path], model: Path, det: Path, out: Path) -> float:
     return time.perf_counter() - t
 
 
-def run_batch(rec: Path, model: Path, det: Path, out: Path, cpus_per_task: int) -> tuple[float, list[float]]:
+def run_batch(rec: Path, model: Path, det: Path, out: Path, cpus_per_task: int,
+              address: str | None = None) -> tuple[float, list[float]]:
+    where = ["--address", address] if address else ["--num-cpus", "2"]
     wall, _ = timed([sys.executable, "-m", "runtime.batch.cli", str(rec), "--output-dir", str(out), "--model",
-                     str(model), "--detector", str(det), "--device", "cpu", "--num-cpus", "2", "--cpus-per-task",
+                     str(model), "--detector", str(det), "--device", "cpu", *where, "--cpus-per-task",
                      str(cpus_per_task), "--quiet"])
     entries = json.loads((out / "manifest.json").read_text())["recordings"]
     assert all(e["state"] == "done" for e in entries.values()), entries
     return wall, [e["time_s"] for e in entries.values()]
+
+
+@contextlib.contextmanager
+def running_cluster(cpus: int = 2):
+    """A Ray head of ``cpus`` CPUs started with Ray's own command (``ray start --head --block``), its address;
+    its process group is killed at the end."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    head = subprocess.Popen([str(Path(sys.executable).with_name("ray")), "start", "--head", "--block", "--port",
+                             str(port), "--num-cpus", str(cpus), "--include-dashboard", "false",
+                             "--disable-usage-stats", "--node-ip-address", "127.0.0.1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        end = time.monotonic() + 120
+        while time.monotonic() < end:
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=1):
+                break
+            time.sleep(0.5)
+        time.sleep(5)  # the raylet registers after the GCS listens
+        yield f"127.0.0.1:{port}"
+    finally:
+        os.killpg(head.pid, signal.SIGKILL)
+        head.wait(timeout=30)
 
 
 def ray_parts(n_tasks: int = 200) -> tuple[float, float]:
@@ -149,6 +181,10 @@ def run(argv=None) -> int:
             wall, task_s = run_batch(videos[0].parent, model, det, out, cpt)
             added = (wall - sum(task_s) / at_once) / len(task_s)
             rows.append((name, wall, (added, sum(task_s) / len(task_s))))
+        with running_cluster(2) as address:
+            name = "hoe-batch 2 workers x 1 thread, --address (a running cluster)"
+            wall, task_s = run_batch(videos[0].parent, model, det, work / "out_joined", 1, address)
+            rows.append((name, wall, ((wall - sum(task_s) / 2) / len(task_s), sum(task_s) / len(task_s))))
         start_stop, per_task_ms = ray_parts()
         print(f"load after {loadavg()}\n")
         print("| run | wall s | FPS (all files) | vs loop | task s per file | Ray adds per file | of a 30 s file |")
