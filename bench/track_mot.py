@@ -35,6 +35,7 @@ from bench.tracking.hota import hota
 from bench.tracking.score import box_scores
 from runtime.errors import CommandParser, HoeError, UsageError, guarded_main
 from runtime.geometry import box_iou_batch
+from runtime.track.tracker import TrackerConfig
 from runtime.types import Detections, Track
 
 DISTRACTORS = (2, 7, 8, 12)  # person_on_vehicle, static_person, distractor, reflection (MOT16/17 class ids)
@@ -235,11 +236,11 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
     options = _parse_sets(args.sets)
-    from runtime.track.tracker import TrackerConfig
-    TrackerConfig(**{k: v for k, v in options.items() if k in TrackerConfig.field_names()})  # bad values: one line
     unknown = sorted(set(options) - set(TrackerConfig.field_names()))
     if unknown:
-        raise UsageError(f"unknown tracker setting(s) {', '.join(unknown)}")
+        raise UsageError(f"unknown tracker setting(s) {', '.join(unknown)}; the settings are "
+                         f"{', '.join(TrackerConfig.field_names())}")
+    TrackerConfig(**options)  # a bad value: one line (exit 1) before any work
     sequences = [load_sequence(p) for p in find_sequences(args.dir, args.seqs)]
     rows = evaluate(sequences, args.trackers, options, log=sys.stderr)
     print(markdown(rows))
