@@ -89,3 +89,20 @@ def test_oracle_averages_the_errors_of_the_last_window_by_hand():
     # a flip (180 deg) in a 3-frame window of zeros pulls the circular mean nowhere (two zeros win)
     assert oracle_headings([0.0] * 3, [0.0, 180.0, 0.0], 10.0, 0.3)[2] == pytest.approx(0.0, abs=1e-9)
     assert oracle_headings([0.0], [None], 10.0, 1.0) == [None]
+
+
+def test_cadence_by_phase_all_is_the_per_clip_replay(tmp_path):
+    # one clip, 8 frames, two phases; truth 0 deg; raw estimates 10 deg (frames 0-3) and 350 deg (4-7)
+    import json
+
+    from bench.temporal_rate import cadence_by_phase
+
+    rec = record_of([([(1, 10.0 if k < 4 else 350.0, 0.8)], []) for k in range(8)])
+    gt = [{"frame": k, "box": [0, 0, 1, 1], "deg": 0.0, "phase": "a" if k < 4 else "b"} for k in range(8)]
+    (tmp_path / "gt.json").write_text(json.dumps({"frames": gt}))
+    table = cadence_by_phase([("c", tmp_path, rec)], "grid", ("all", "every:2"))
+    smoothed = [row[1][2] for row in replay(rec, "grid")]
+    want_a = float(np.mean([abs((s + 180.0) % 360.0 - 180.0) for s in smoothed[:4]]))
+    assert table["a"]["all"] == pytest.approx(want_a)
+    assert table["a"]["raw"] == pytest.approx(10.0) and table["all"]["raw"] == pytest.approx(10.0)
+    assert table["all"]["every:2"] is not None and table["a"]["n"] == 4
