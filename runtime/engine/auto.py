@@ -17,7 +17,8 @@ is docs/cpu_paths.md. Steps:
    kernel saturates where VNNI's does not (measured: the ``--int8`` ViT-S file drifts on AVX2 only);
 3. probe: each candidate is opened as the run will open it and timed at batch 1 and batch 3 (one untimed call,
    then ``PROBE_RUNS`` timed ones, the fastest kept: other processes' load only ever adds time); its score is
-   the mean of the two frame times, a 1-person and a 3-person frame. Where three 1-crop calls beat one
+   the mean of the two frame times, a 1-person and a 3-person frame; the ``FINALISTS`` fastest are then timed
+   again in turns (``finals``), so a burst of other processes' load does not decide. Where three 1-crop calls beat one
    3-crop call by more than ``CHUNK_MARGIN``, the candidate runs crops one at a time
    (``session.ChunkedSession``) and is scored so. The times are cached per
    machine (``isa.CpuInfo.key``: CPU model, ISA flags, CPU count), thread setting, engine versions and model
@@ -51,6 +52,8 @@ from runtime.engine.onnx_file import read_metadata
 
 PROBE_RUNS = 3  # timed calls per batch size and candidate (after one untimed call)
 PROBE_BATCHES = (1, 3)
+FINALISTS = 3  # the fastest candidates of the first pass, timed again in turns (``finals``)
+FINAL_ROUNDS = 3  # turns of the finalists
 CHUNK_MARGIN = 1.05  # run crops one at a time only where a 3-crop call is this much slower than three 1-crop calls
 CACHE_FILE = "device-auto.json"
 CACHE_ENTRIES = 256  # the oldest entries go beyond this
@@ -318,6 +321,20 @@ class AutoChoice:
     chunk: int | None = None  # run at most this many crops a call (``session.ChunkedSession``), None: any
 
 
+def finals(sessions: dict, times: dict[str, dict[int, float]], runs: int = PROBE_RUNS,
+           rounds: int = FINAL_ROUNDS) -> None:
+    """Time the finalists' open sessions again, one call per batch size each in turn, ``rounds`` times, keeping
+    each one's fastest: the first pass probes one candidate after another, so a burst of other processes' load
+    can slow one candidate and not the next (measured at load 20 on 2 cores: the probe then put a 2.5x slower
+    file first). Nothing happens with fewer than two finalists."""
+    if len(sessions) < 2 or runs < 1:
+        return
+    for _ in range(rounds):
+        for k, sess in sessions.items():
+            t = time_session(sess, runs=1)
+            times[k] = {b: min(v, t.get(b, v)) for b, v in times[k].items()}
+
+
 def choose(cands: list[Candidate], times: dict[str, dict[int, float]], isa_class: str) -> Candidate:
     """The candidate with the lowest probe ``score``; candidates without a time come after every timed one, in
     the order of the ISA class's table (``table_order``), then engine order."""
@@ -416,7 +433,7 @@ def resolve(path: str | Path, open_session, *, threads: int | None = None, cpu: 
     if probe and len(cands) > 1:
         cache = cache or ProbeCache()
         machine, setting = cpu.key(), f"{engine_versions()}|threads {threads or 'default'}"
-        fresh, failed = 0, []
+        fresh, failed, keys = 0, [], {}
         for c in cands:
             key = cache_key(c, machine, setting)
             got = cache.get(key)
@@ -427,14 +444,18 @@ def resolve(path: str | Path, open_session, *, threads: int | None = None, cpu: 
                 except Exception as e:  # an engine that cannot run this file here: not a candidate, said so
                     failed.append(f"{c.key} (failed here: {_last_line(e)})")
                     continue
-                # keep only the fastest probed session so far: the probe's memory peak stays at two models
-                if not sessions or score(got) < min(score(times[k]) for k in sessions):
-                    sessions.clear()
-                    sessions[c.key] = sess
+                # keep the FINALISTS fastest probed sessions so far: the probe's peak is FINALISTS + 1 models
+                sessions[c.key] = sess
+                times[c.key] = got
+                for k in sorted(sessions, key=lambda k: score(times[k]))[FINALISTS:]:
+                    del sessions[k]
                 del sess
-                cache.put(key, got, f"{c.key} on {cpu.describe()}")
+                keys[c.key] = key
                 fresh += 1
             times[c.key] = got
+        finals(sessions, times, runs)  # the fastest again, in turns: a burst of foreign load hits each alike
+        for k, key in keys.items():
+            cache.put(key, times[k], f"{k} on {cpu.describe()}")
         cands = [c for c in cands if c.key in times]
         left += failed
         saved = cache.save() if fresh else True

@@ -424,3 +424,21 @@ def test_hoe_infer_says_both_choices_in_one_line(tmp_path, small_video):
     lines = [t for t in proc.stderr.splitlines() if t.startswith("--device auto")]
     assert len(lines) == 1 and lines[0].startswith("--device auto: HOE m.onnx on ")
     assert " | detector det.onnx on cpu " in lines[0]
+
+
+def test_finalists_are_timed_again_in_turns_so_a_load_burst_does_not_decide(tmp_path):
+    """The int8 file runs at 2 ms a crop but a burst of foreign load slows its whole first-pass probe to 9 ms;
+    the fp32 file runs at 4 ms. In turns, the int8 file's true speed shows and it is chosen."""
+    fp32 = tiny_hoe_model(tmp_path / "m.onnx")
+    tiny_hoe_model(tmp_path / "m.int8.onnx", "int8", "cpu=pass", quantization="dynamic u8 activations")
+
+    class Burst(SleepySession):
+        def run(self, names, feeds):
+            self.ms = 9.0 if self.calls < 8 else 2.0  # the first pass: 2 batch sizes x (1 + 3 runs) calls
+            return super().run(names, feeds)
+
+    choice = auto.resolve(fp32, lambda p, d: Burst(p, d, 0) if "int8" in p.name else SleepySession(p, d, 4.0),
+                          cpu=parse_cpuinfo(ZEN3, machine="x86_64", cpus=2), have_openvino=False, have_cuda=False,
+                          cache=ProbeCache(tmp_path / "c"), probe=True)
+    assert choice.path.name == "m.int8.onnx"
+    assert choice.times["m.int8.onnx on cpu"][1] < 3.5 < 8.0 < choice.times["m.onnx on cpu"][3]
