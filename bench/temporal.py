@@ -342,6 +342,7 @@ def main(argv=None) -> int:
     if model_kw:
         print(f"[temporal] {args.model}: grid settings from its metadata {model_kw}", file=sys.stderr)
     filter_kw["grid"] = {**model_kw, **filter_kw.get("grid", {})}
+    filter_kw["raw"] = {**{k: v for k, v in model_kw.items() if k == "temper"}, **filter_kw.get("raw", {})}
     t0 = time.time()
     recorded = []
     if args.world == "motion":

@@ -24,10 +24,16 @@ bench.temporal --tuning), so
 
     heading_temper = 2.5 min(1, I / I_ref)^2.
 
-Stored as metadata key ``heading_temper`` (``METADATA_KEY``) with ``heading_temper_source`` (how many crops,
-beta*, I and the MAE). The runtime reads it (runtime/hoe/temporal_filters.py ``model_temper``); a file without
-it gets the grid filter's conservative default. The export hook (export/to_onnx.py, after the parity check):
-``filter_calibration.write_metadata(onnx_path, calibrate(onnx_path, check_set))``.
+Even so, on those weaker models no filter stayed within 1 deg of the raw estimate in every phase kind of the
+motion tuning clips (the smoothing lags the fast turns of a model it cannot trust), so a model with I below
+``RAW_BELOW`` = 1 nat is marked ``heading_filter = raw``: the default ``grid`` then passes the raw estimate
+through (runtime/hoe/temporal_filters.py ``RawSmoother``), with a 1-sigma from the tempered distribution.
+
+Stored as metadata keys ``heading_temper`` (``METADATA_KEY``), ``heading_filter`` (``grid`` or ``raw``) and
+``heading_temper_source`` (how many crops, beta*, I and the MAE). The runtime reads them
+(runtime/hoe/temporal_filters.py ``grid_settings``); a file without them gets the grid filter with its defaults
+(the shipped demo model's setting). The export hook (export/to_onnx.py, after the parity check, given labelled
+crops): ``filter_calibration.write_metadata(onnx_path, calibrate(onnx_path, check_set))``.
 """
 from __future__ import annotations
 
@@ -37,12 +43,18 @@ from pathlib import Path
 import numpy as np
 
 from runtime.errors import CommandParser, HoeError, guarded_main
-from runtime.hoe.temporal_filters import HEADING_TEMPER_KEY
+from runtime.hoe.temporal_filters import HEADING_FILTER_KEY, HEADING_TEMPER_KEY
 
 METADATA_KEY = HEADING_TEMPER_KEY
 SOURCE_KEY = "heading_temper_source"
 TEMPER_GRID = np.geomspace(0.1, 10.0, 81)
 TEMPER_REF, INFO_REF = 2.5, 1.6  # the grid filter's default tempering and the shipped model's I (nats)
+RAW_BELOW = 1.0  # nats: a model that gives less per frame gets heading_filter = raw (module docstring)
+
+
+def filter_kind(info_nats: float) -> str:
+    """``heading_filter`` for a model whose frame gives ``info_nats``: "raw" below RAW_BELOW, else "grid"."""
+    return "raw" if float(info_nats) < RAW_BELOW else "grid"
 
 
 def filter_temper(info_nats: float) -> float:
@@ -101,7 +113,7 @@ def calibrate(onnx_path, data_dir) -> dict[str, str]:
     width = 360.0 / probs.shape[1]
     top = probs.argmax(axis=1) * width + offset
     mae = float(np.mean(np.abs((top - labels + 180.0) % 360.0 - 180.0)))
-    return {METADATA_KEY: f"{filter_temper(info):.3g}",
+    return {METADATA_KEY: f"{filter_temper(info):.3g}", HEADING_FILTER_KEY: filter_kind(info),
             SOURCE_KEY: f"{len(labels)} labelled crops: beta* {beta:.3g}, I {info:.3f} nats, argmax MAE {mae:.1f} deg"}
 
 

@@ -71,3 +71,21 @@ def test_runtime_reads_the_stored_temper_and_refuses_nonsense():
     assert grid_settings({}) == {} and grid_settings({METADATA_KEY: "x"}) == {}
     assert grid_settings({METADATA_KEY: "-1"}) == {} and grid_settings({METADATA_KEY: "nan"}) == {}
     assert make_smoother("grid", **grid_settings({METADATA_KEY: "0.42"})).grid.temper == 0.42
+
+
+def test_weak_models_are_marked_raw_and_grid_then_passes_the_estimate_through():
+    from export.filter_calibration import filter_kind
+    from runtime.hoe.temporal_filters import HEADING_FILTER_KEY, RawSmoother, grid_settings, make_smoother
+
+    assert filter_kind(0.67) == "raw" and filter_kind(1.63) == "grid"
+    kw = grid_settings({HEADING_FILTER_KEY: "raw", METADATA_KEY: "0.44"})
+    assert kw == {"model_filter": "raw", "temper": 0.44}
+    sm = make_smoother("grid", **kw)
+    assert isinstance(sm, RawSmoother) and not isinstance(make_smoother("kalman", **kw), RawSmoother)
+    # the raw estimate itself, held while coasting; 1-sigma by hand: a two-bin distribution p = (.., 1 at 90,
+    # 0.5 at 95, ..) with temper 0.44 and confidence 1: q = (1, 0.5^0.44) at d = (0, 5) deg around 90
+    p = np.zeros(72)
+    p[18], p[19] = 1.0, 0.5
+    assert sm.update(90.0, 1.0, p) == (90.0, 90.0) and sm.coast() == 90.0
+    q = 0.5 ** 0.44
+    assert sm.std_deg == pytest.approx(np.sqrt(q * 25.0 / (1 + q) + 25.0 / 12.0))
