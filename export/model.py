@@ -74,7 +74,7 @@ class Attention(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # The same arithmetic as timm's reshape(b, n, 3, h, d).permute(2, 0, 3, 1, 4) and qkv[0..2], written
         # as a channel split so the ONNX graph has Split + per-tensor Transposes instead of a 5D Transpose and
-        # three Gathers: OpenVINO then fuses the attention better (measured: bench/latency_report.md).
+        # three Gathers: OpenVINO then fuses the attention better (measured: docs/history/latency.md).
         # Outputs are bit-identical.
         b, n, c = x.shape
         h = self.num_heads

@@ -9,7 +9,7 @@
   The attention products (Q.K^T and softmax.V, MatMuls of two activations) stay fp32 by default: quantizing
   the softmax output costs accuracy and, on OpenVINO, speed. This is the file for the OpenVINO backend
   (runtime/engine/openvino.py), which runs QDQ int8 on the CPU's AMX/VNNI units; onnxruntime's CPU provider
-  runs it slower than the dynamic file (bench/latency_report.md).
+  runs it slower than the dynamic file (docs/history/latency.md).
 - fp16: all weights and activations in float16 with float32 graph inputs/outputs; for GPU providers (no gain
   on the CPU provider).
 - ``optimize_offline``: onnxruntime's graph optimisations done once and saved, so a session skips them.

@@ -66,7 +66,7 @@ MATCH_KEYS = ("model_kind", "weights", "config", "outputs", "input_size")  # wha
 # (static QDQ s8, ``--int8-static``). Classes without a row are not measured; EXPECTED orders them.
 SPEED = {
     "amx": {"source": "Xeon (Sapphire Rapids class, AMX), 2 cores, idle block of 2026-12-12 20:22 UTC; ov f32 "
-                      "and ort qdq placed by their ratio to ort fp32 in the 20:03 run (bench/latency_report.md)",
+                      "and ort qdq placed by their ratio to ort fp32 in the 20:03 run (docs/history/latency.md)",
             "eager_ms": 68.4,
             "ms": {("qdq", "openvino"): 13.9, ("fp32", "openvino"): 17.3, ("qdq", "openvino-f32"): 18.7,
                    ("int8", "cpu"): 25.8, ("fp32", "openvino-f32"): 27.8, ("qdq", "cpu"): 30.7,

@@ -1,7 +1,7 @@
 """Optional OpenVINO backend: the same ONNX files on Intel's CPU runtime, which uses AMX / AVX-512 VNNI.
 
 Why: on this project's CPU (Sapphire-Rapids-class, 2 cores) OpenVINO runs the static int8 (QDQ) Part-HOE
-file several times faster than onnxruntime runs any variant (bench/latency_report.md), because its CPU
+file several times faster than onnxruntime runs any variant (docs/history/latency.md), because its CPU
 plugin executes int8 and bf16 matrix work on the AMX tiles, which onnxruntime's CPU provider does not.
 It is an optional extra (``pip install openvino``); nothing in the runtime needs it.
 
@@ -13,7 +13,7 @@ session is made, and imports nothing from the rest of the runtime but its errors
 Precision: OpenVINO's CPU plugin silently runs fp32 models in bf16 on CPUs with AMX-BF16 unless told
 otherwise. Here the default is the file's own precision: ``precision=None`` asks for f32 arithmetic for
 the non-quantized parts ("f32"); pass ``precision="bf16"`` to allow bf16 (faster, measured drift in
-bench/latency_report.md). Quantized (QDQ) layers run in int8 either way.
+docs/history/latency.md). Quantized (QDQ) layers run in int8 either way.
 
 Shapes and memory: a model compiled for one fixed batch size runs a little faster than a dynamic one, but
 every compilation holds its own repacked weights (tens of MB for the int8 ViT-S file; figures in
