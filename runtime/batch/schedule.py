@@ -25,6 +25,7 @@ import logging
 import os
 import secrets
 import socket
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -75,7 +76,9 @@ def connect(address: str | None, num_cpus: int | None):
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a batch run never reports usage anywhere
     kw = {"logging_level": logging.WARNING, "log_to_driver": False}
     try:
-        if address:
+        if address and address.startswith("ray://"):
+            _init_client(ray, address, kw)
+        elif address:
             ray.init(address=address, **kw)
         else:
             ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, **kw)
@@ -83,6 +86,20 @@ def connect(address: str | None, num_cpus: int | None):
         where = f"the Ray cluster at {address}" if address else "a local Ray runtime"
         raise HoeError(f"cannot start or reach {where}: {first_line(e)}") from None
     return ray
+
+
+def _init_client(ray, address: str, kw: dict, tries: int = 2) -> None:
+    """ray.init through a Ray client server. Its per-client server process once failed to start here, under a
+    load of 15 ("Initialization failure from server"); a second try gets a new one."""
+    for attempt in range(tries):
+        try:
+            ray.init(address=address, **kw)
+            return
+        except ConnectionError:
+            if attempt == tries - 1:
+                raise
+            ray.shutdown()  # the half-made client connection
+            time.sleep(2.0)
 
 
 def ship(ray, files: dict[str, ShippedFile], limit_bytes: float) -> dict[str, ShippedFile]:

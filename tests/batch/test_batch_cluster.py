@@ -16,6 +16,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -59,19 +60,25 @@ print(sum(n["Alive"] for n in ray.nodes()))
 """
 
 
+@dataclass(frozen=True)
+class Cluster:
+    gcs: str  # HOST:PORT of the head's GCS
+    client: str  # ray://HOST:PORT of the head's Ray client server
+
+
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """The GCS address of a two-node Ray cluster (head + worker, 1 CPU each); both process groups are killed at
-    the end."""
+    """A two-node Ray cluster (head + worker, 1 CPU each); both process groups are killed at the end."""
     logs = tmp_path_factory.mktemp("ray_logs")
-    port = free_port()
-    nodes = [start_node(["--head", "--port", str(port), "--include-dashboard", "false"], logs / "head.log")]
+    port, client_port = free_port(), free_port()
+    nodes = [start_node(["--head", "--port", str(port), "--include-dashboard", "false", "--ray-client-server-port",
+                         str(client_port)], logs / "head.log")]
     address = f"127.0.0.1:{port}"
     try:
         nodes.append(start_node(["--address", address], logs / "worker.log"))
         up = subprocess.run([sys.executable, "-c", NODES_UP, address], capture_output=True, text=True, timeout=150)
         assert up.stdout.strip() == "2", (up.stdout, up.stderr[-2000:], (logs / "head.log").read_text()[-2000:])
-        yield address
+        yield Cluster(address, f"ray://127.0.0.1:{client_port}")
     finally:
         for p in nodes:
             os.killpg(p.pid, signal.SIGKILL)
@@ -130,7 +137,7 @@ def recordings(tmp_path_factory) -> Path:
 def first_batch(cluster, recordings, hoe_model_tiny, yolox_stub_model, tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
     proc = hoe_batch(recordings, "--output-dir", out, "--model", hoe_model_tiny, "--detector", yolox_stub_model,
-                     "--output-bag", address=cluster)
+                     "--output-bag", address=cluster.gcs)
     return out, proc
 
 
@@ -163,7 +170,7 @@ def test_a_second_run_does_no_work(first_batch, cluster, recordings, hoe_model_t
               if p.is_file() and p.name not in ("manifest.json", ".hoe-batch.lock")}
     entries = manifest(out)
     proc = hoe_batch(recordings, "--output-dir", out, "--model", hoe_model_tiny, "--detector", yolox_stub_model,
-                     "--output-bag", address=cluster)
+                     "--output-bag", address=cluster.gcs)
     assert proc.returncode == EXIT_OK, proc.stderr[-3000:]
     assert "4 recordings: 0 done, 4 skipped" in proc.stdout and "0 frames" in proc.stdout
     assert {p: p.stat().st_mtime_ns for p in before} == before  # not one output written again
@@ -179,7 +186,7 @@ def test_a_changed_option_or_model_redoes_all_and_a_moved_model_nothing(first_ba
     shutil.copytree(first_batch[0], out)
     first = manifest(out)
     common = ["--output-dir", out, "--detector", yolox_stub_model, "--output-bag"]
-    proc = hoe_batch(recordings, *common, "--model", hoe_model_tiny, "--detect-every", 2, address=cluster)
+    proc = hoe_batch(recordings, *common, "--model", hoe_model_tiny, "--detect-every", 2, address=cluster.gcs)
     assert proc.returncode == EXIT_OK, proc.stderr[-3000:]
     changed = manifest(out)
     assert all(changed[k]["finished_at"] >= first[k]["finished_at"] and
@@ -192,13 +199,13 @@ def test_a_changed_option_or_model_redoes_all_and_a_moved_model_nothing(first_ba
     moved = tmp_path / "elsewhere" / "model.onnx"  # the same bytes under another name: nothing to do
     moved.parent.mkdir()
     shutil.copy(hoe_model_tiny, moved)
-    proc = hoe_batch(recordings, *common, "--model", moved, "--detect-every", 2, address=cluster)
+    proc = hoe_batch(recordings, *common, "--model", moved, "--detect-every", 2, address=cluster.gcs)
     assert proc.returncode == EXIT_OK and "0 done, 4 skipped" in proc.stdout, proc.stdout + proc.stderr[-2000:]
 
     m = onnx.load(str(moved))  # another model file (its doc string differs): everything again
     m.doc_string = "retrained"
     onnx.save(m, str(moved))
-    proc = hoe_batch(recordings, *common, "--model", moved, "--detect-every", 2, address=cluster)
+    proc = hoe_batch(recordings, *common, "--model", moved, "--detect-every", 2, address=cluster.gcs)
     assert proc.returncode == EXIT_OK and "4 done, 0 skipped" in proc.stdout, proc.stdout + proc.stderr[-2000:]
     assert {e["model_sha256"] for e in manifest(out).values()} == {hashlib.sha256(moved.read_bytes()).hexdigest()}
 
@@ -223,7 +230,7 @@ def test_a_worker_killed_mid_file_is_retried_on_the_other_node(cluster, hoe_mode
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "runtime.batch.cli", str(rec), "--output-dir", str(out),
                              "--model", str(hoe_model_tiny), "--detector", str(yolox_stub_model), "--output-video",
-                             "--address", cluster], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--address", cluster.gcs], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     killed, end = None, time.monotonic() + 120
     while killed is None and time.monotonic() < end and proc.poll() is None:
@@ -261,7 +268,7 @@ def test_bad_recordings_fail_with_hoe_infers_line_and_the_rest_is_done(cluster, 
     bag.close()
     out = tmp_path / "out"
     proc = hoe_batch(rec, "--output-dir", out, "--model", hoe_model_tiny, "--detector", yolox_stub_model,
-                     address=cluster)
+                     address=cluster.gcs)
     assert proc.returncode == EXIT_BROKEN, proc.stderr[-3000:]
     entries = manifest(out)
     assert entries["good.mp4"]["state"] == "done" and json_frames(out / "good.mp4.jsonl") == SMALL_VIDEO_FRAMES
@@ -284,12 +291,22 @@ def test_frames_of_a_recording_that_broke_mid_way_are_kept(cluster, hoe_model_ti
     bag.close()
     out = tmp_path / "out"
     proc = hoe_batch(rec, "--output-dir", out, "--model", hoe_model_tiny, "--detector", yolox_stub_model,
-                     address=cluster)
+                     address=cluster.gcs)
     assert proc.returncode == EXIT_BROKEN, proc.stderr[-3000:]
     e = manifest(out)["cut"]
     assert e["state"] == "failed" and "message 3" in e["error"] and e["frames"] == 3
     assert json_frames(out / "cut.jsonl") == 3 and e["outputs"] == {"json": "cut.jsonl"}
     assert leftovers(out) == []
+
+
+def test_a_batch_through_the_ray_client(cluster, hoe_model_tiny, yolox_stub_model, tmp_path):
+    video(tmp_path / "rec" / "a.mp4")
+    out = tmp_path / "out"
+    proc = hoe_batch(tmp_path / "rec", "--output-dir", out, "--model", hoe_model_tiny, "--detector",
+                     yolox_stub_model, address=cluster.client)
+    assert proc.returncode == EXIT_OK, proc.stderr[-3000:]
+    ref, _ = hoe_infer(tmp_path, "video", tmp_path / "rec" / "a.mp4", hoe_model_tiny, yolox_stub_model)
+    assert (out / "a.mp4.jsonl").read_bytes() == ref and manifest(out)["a.mp4"]["state"] == "done"
 
 
 def test_usage_and_setup_errors_are_one_line(tmp_path, hoe_model_tiny, yolox_stub_model, capsys):
