@@ -46,6 +46,7 @@ DEFAULT_SEEDS = (0, 1, 2, 3, 4, 5)
 FPS_CYCLE = (10.0, 15.0, 30.0)
 WALK = "grid+walk"  # the grid filter with the walking cue (module docstring, step 3)
 REPORTED = (*TEMPORAL_FILTERS, WALK)
+RAW_FILTER_COLUMN = "raw filter"  # the ``raw`` filter's column (held over frames without an estimate)
 # the synthetic clips' camera (export/synthetic/video.py, bench/worlds/heading_clips.py)
 CLIP_FOCAL_PX, CLIP_CAMERA_HEIGHT_M = 380.0, 0.6
 
@@ -265,7 +266,8 @@ def evaluate(clips: list[tuple[str, Path, dict]], filters=REPORTED, filter_kw=No
     oracle: list = []
     phases, gts, calib = [], [], {}
     for i, kind in enumerate(filters):
-        cols[kind] = []
+        col = RAW_FILTER_COLUMN if kind == "raw" else kind  # the raw estimate keeps the column "raw"
+        cols[col] = []
         errs, stds = [], []
         for _name, clip, rec in clips:
             frames = scored_frames(clip, rec, replay(rec, kind, **filter_kw.get("grid" if kind == WALK else kind, {})))
@@ -276,13 +278,13 @@ def evaluate(clips: list[tuple[str, Path, dict]], filters=REPORTED, filter_kw=No
                 cols["gated"] += [f[3] for f in frames]
                 if oracle_s is not None:
                     oracle += oracle_headings([f[1] for f in frames], [f[2] for f in frames], rec["fps"], oracle_s)
-            cols[kind] += [f[4] for f in frames]
+            cols[col] += [f[4] for f in frames]
             for f in frames:
                 if f[4] is not None and f[5] is not None:
                     errs.append(float(angular_error_deg([f[4]], [f[1]])[0]))
                     stds.append(f[5])
         e, s = np.array(errs), np.array(stds)
-        calib[kind] = {"within_1sigma": float(np.mean(e <= s)) if len(e) else None,
+        calib[col] = {"within_1sigma": float(np.mean(e <= s)) if len(e) else None,
                        "within_2sigma": float(np.mean(e <= 2 * s)) if len(e) else None,
                        "median_std_deg": float(np.median(s)) if len(s) else None}
     if oracle_s is not None:
