@@ -63,6 +63,7 @@ from runtime.hoe.temporal_filters import (
     DEFAULT_TEMPORAL,
     TEMPORAL_FILTERS,
     HeadingSmoother,
+    grid_settings,
     make_smoother,
 )
 from runtime.robot.frame import RobotFrame
@@ -164,6 +165,9 @@ class Pipeline:
                                      warn_untrained=warn_untrained, threads=c.threads, max_batch=c.max_batch,
                                      auto_run=auto_run)
         self.estimator: HoeEstimator = hoe_model
+        # the heading filter's settings the model's metadata asks for (export/filter_calibration.py; none: defaults)
+        session = getattr(hoe_model, "session", None)
+        self._filter_kw = grid_settings(session.metadata()) if hasattr(session, "metadata") else {}
         if detector is None:
             raise HoeError("a person source is needed: a person detector model (--detector) or a boxes file "
                            "(--boxes)")
@@ -331,7 +335,8 @@ class Pipeline:
             smoother = make_smoother(c.temporal, window=c.gate_window, min_confidence=c.min_confidence,
                                      dt=1.0 / c.fps, meas_std_deg=c.kalman_meas_std_deg,
                                      accel_std_deg=c.kalman_accel_std_deg, gate_chi2=c.kalman_gate_chi2,
-                                     bins=self.estimator.meta.bins, bin_offset_deg=self.estimator.meta.bin_offset_deg)
+                                     bins=self.estimator.meta.bins, bin_offset_deg=self.estimator.meta.bin_offset_deg,
+                                     **self._filter_kw)
             self._smoothers[track.id] = smoother
         flags = ["cut_by_edge"] if cut else []
         if track.misses > 0:

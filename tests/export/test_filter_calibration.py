@@ -89,3 +89,36 @@ def test_weak_models_are_marked_raw_and_grid_then_passes_the_estimate_through():
     assert sm.update(90.0, 1.0, p) == (90.0, 90.0) and sm.coast() == 90.0
     q = 0.5 ** 0.44
     assert sm.std_deg == pytest.approx(np.sqrt(q * 25.0 / (1 + q) + 25.0 / 12.0))
+
+
+def test_the_pipeline_reads_the_models_filter_settings(tmp_path):
+    # a hand-built Part-HOE file (tests/tiny_models.py) marked raw: the pipeline's default grid smoother is the
+    # raw pass-through, so smoothed_deg is this frame's deg_continuous; unmarked, it is the grid filter
+    from runtime.pipeline import Pipeline, PipelineConfig
+    from runtime.types import Detections, Frame
+    from tests.tiny_models import brightness_model
+
+    class OnePerson:
+        def __call__(self, frame):
+            return Detections(np.array([[100, 40, 180, 220]], np.float32), np.array([0.9], np.float32))
+
+        def warmup(self, frame_hw, runs=2):
+            pass
+
+    def run(path):
+        pipe = Pipeline(path, OnePerson(), warn_untrained=False, config=PipelineConfig(shared_pool=False))
+        rng = np.random.default_rng(0)
+        out = []
+        for i in range(8):
+            img = np.full((240, 320, 3), int(rng.integers(40, 200)), np.uint8)
+            persons = pipe.process(Frame(image=img, index=i, time_s=i / 10)).persons
+            out += [(p.deg_continuous, p.smoothed_deg) for p in persons if p.deg_continuous is not None]
+        return pipe, out
+
+    plain = brightness_model(tmp_path / "plain.onnx")
+    marked = brightness_model(tmp_path / "marked.onnx")
+    write_metadata(marked, {"heading_filter": "raw", METADATA_KEY: "1.0"})
+    pipe, out = run(marked)
+    assert out and all(abs(s - c) < 1e-9 for c, s in out)
+    _, grid_out = run(plain)
+    assert any(abs(s - c) > 0.5 for c, s in grid_out)
