@@ -155,8 +155,9 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
                            "persons": persons})
     finally:
         source.close()
-    rec = {"code": code, "fps": fps, "bins": meta.bins, "bin_offset_deg": meta.bin_offset_deg, "temporal": temporal,
-           "walk_cue": walk, "frame_hw": frame_hw, "frames": frames, "hoe_s": round(time.perf_counter() - t0, 1)}
+    rec = {"code": code, "fps": fps, "filter_kw": model_grid_settings(model), "bins": meta.bins,
+           "bin_offset_deg": meta.bin_offset_deg, "temporal": temporal, "walk_cue": walk,
+           "frame_hw": frame_hw, "frames": frames, "hoe_s": round(time.perf_counter() - t0, 1)}
     cache.write_text(json.dumps(rec))
     return {**rec, "same_code": True}
 
@@ -209,7 +210,8 @@ def replay(rec: dict, kind: str, use=None, **filter_kw) -> list[dict[int, tuple]
 
 def check_replay(rec: dict) -> float:
     """Largest difference between the pipeline's smoothed_deg and the replay of its own filter (0 expected)."""
-    rows = replay(rec, WALK if rec.get("walk_cue") else rec["temporal"])
+    kind = WALK if rec.get("walk_cue") else rec["temporal"]
+    rows = replay(rec, kind, **(rec.get("filter_kw", {}) if kind in ("grid", WALK) else {}))
     worst = 0.0
     for fr, row in zip(rec["frames"], rows):
         for q in fr["persons"]:
