@@ -24,7 +24,9 @@ from __future__ import annotations
 import logging
 import os
 import secrets
+import signal
 import socket
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -85,7 +87,20 @@ def connect(address: str | None, num_cpus: int | None):
     except Exception as e:  # ConnectionError, RuntimeError, ValueError: Ray's own wording, in one line
         where = f"the Ray cluster at {address}" if address else "a local Ray runtime"
         raise HoeError(f"cannot start or reach {where}: {first_line(e)}") from None
+    _restore_signal_handlers()
     return ray
+
+
+def _restore_signal_handlers() -> None:
+    """ray.init replaces the process's SIGTERM handler with its own, which prints a stack and aborts (exit 134)
+    with no ``finally`` run. Putting Python's handlers back (hoe-batch's: SIGTERM as Ctrl-C, runtime/errors.py)
+    lets an interrupted batch cancel its tasks, remove their temporary files and save the manifest."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        handler = signal.getsignal(sig)  # what Python set last, which Ray's C-level handler hides
+        if handler is not None:
+            signal.signal(sig, handler)
 
 
 def _init_client(ray, address: str, kw: dict, tries: int = 2) -> None:
@@ -175,21 +190,34 @@ class Scheduler:
         return nodes[0] if nodes else None
 
     def run(self) -> None:
-        """Until every job has finished; on Ctrl-C (KeyboardInterrupt) the running attempts are cancelled and
-        their temporary outputs removed before it propagates."""
+        """Until every job has finished. Ctrl-C or SIGTERM only sets a flag (runtime/stream.py's StopSignals),
+        looked at every ``POLL_S``: an exception raised inside ``ray.wait`` comes out of Ray as SystemExit(1). Then
+        the running attempts are cancelled, their temporary outputs removed, and KeyboardInterrupt raised."""
+        from runtime.stream import StopFlag, StopSignals
+
         for job in self.jobs:
             self._submit(job, 1)
+        stop = StopFlag()
         try:
-            while self.live:
-                ready, _ = self.ray.wait(list(self.live), num_returns=len(self.live), timeout=POLL_S)
-                for ref in ready:
-                    self._collect(ref, self.live.pop(ref))
-                self.on_poll(list(self.live.values()))
-                if self.usage_error is not None:
-                    self.cancel()
+            with StopSignals(stop):
+                while self.live and not stop.requested:
+                    ready, _ = self.ray.wait(list(self.live), num_returns=len(self.live), timeout=POLL_S)
+                    for ref in ready:
+                        self._collect(ref, self.live.pop(ref))
+                    self.on_poll(list(self.live.values()))
+                    if self.usage_error is not None:
+                        self.cancel()
+        except SystemExit:  # a second signal, raised inside Ray's wait
+            self.cancel()
+            if stop.requested:
+                raise KeyboardInterrupt from None
+            raise
         except BaseException:
             self.cancel()
             raise
+        if stop.requested:
+            self.cancel()
+            raise KeyboardInterrupt
 
     def cancel(self) -> None:
         """Stop every running attempt (its worker is killed) and remove its temporary outputs."""

@@ -257,6 +257,26 @@ def test_a_worker_killed_mid_file_is_retried_on_the_other_node(cluster, hoe_mode
     assert leftovers(out) == []
 
 
+def test_sigterm_cancels_cleans_up_and_exits_130(cluster, hoe_model_tiny, yolox_stub_model, tmp_path):
+    video(tmp_path / "rec" / "long.mp4", LONG_FRAMES)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.batch.cli", str(tmp_path / "rec"), "--output-dir",
+                             str(out), "--model", str(hoe_model_tiny), "--detector", str(yolox_stub_model),
+                             "--address", cluster.gcs], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    end = time.monotonic() + 120
+    while time.monotonic() < end and proc.poll() is None:
+        parts = list(out.glob(".long.mp4.jsonl.part-*.jsonl"))
+        if parts and parts[0].read_bytes().count(b"\n") >= 2:
+            proc.send_signal(signal.SIGTERM)
+            break
+        time.sleep(0.05)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "interrupted" in stderr, (proc.returncode, stdout, stderr[-2000:])
+    assert manifest(out)["long.mp4"]["state"] == "pending" and leftovers(out) == []
+    assert not (out / "long.mp4.jsonl").exists()
+
+
 def test_bad_recordings_fail_with_hoe_infers_line_and_the_rest_is_done(cluster, hoe_model_tiny, yolox_stub_model,
                                                                         tmp_path):
     rec = tmp_path / "rec"
