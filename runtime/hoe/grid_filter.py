@@ -56,7 +56,7 @@ over j* +- half_window. The 1-sigma (``spread``): ``circle`` (the default) takes
 s^2 = sum_j m_j d_j^2 + w^2 / 12 (d_j the wrapped distance to the estimate, plus the bin's own width), so a
 second mode (a possible flip) widens it as it should; ``window`` takes only j* +- half_window,
 s^2 = sum_win m_j d_j^2 / sum_win m_j + w^2 / 12, the spread of the chosen mode alone. The reported 1-sigma
-is std_scale * s (1 by default; calibration on the benchmark clips: bench/README.md, section Temporal). The
+is std_scale * s (1 by default; its calibration per model: docs/heading_filter.md). The
 rate is sum_k omega_k sum_j g[k, j].
 """
 from __future__ import annotations
@@ -72,9 +72,10 @@ class GridHeadingFilter:
     """Heading x turn-rate histogram filter (see the module docstring). ``update`` / ``predict`` return the
     heading in [0, 360) (None before the first measurement); ``std_deg`` its 1-sigma."""
 
-    # Defaults: chosen by a random search on bench.temporal's tuning clips (seeds 10-15, not the reported ones)
-    # for the lowest MAE with the smallest excess over raw in any phase; their 1-sigma then needs no scaling
-    # (bench/README.md, section Temporal).
+    # Defaults: chosen by a random search on the earlier heading clips' tuning seeds, then checked on the motion
+    # tuning clips (bench/worlds/motion_clips.py, seeds 0-49) for the shipped model: within 1 deg of raw in every
+    # phase kind, 68 % within 1 sigma; ``temper`` comes from the model's metadata when it has one
+    # (docs/heading_filter.md).
     def __init__(self, dt: float = 0.1, bins: int = 72, bin_offset_deg: float = 0.0, rate_step_deg: float = 45.0,
                  rate_cells: int = 9, angle_std_deg: float = 30.0, rate_std_deg: float = 150.0,
                  rate_prior_std_deg: float = 200.0, switch_s: float = 0.7, temper: float = 2.5,

@@ -25,7 +25,8 @@ are never used by the gate nor by the filter (they coast). Angles: degrees [0, 3
   none; its 1-sigma is the spread of the tempered distribution q ~ p^(temper c), s^2 = sum_j q_j
   wrap(theta_j - z)^2 + w^2 / 12 (temper: the model's ``heading_temper``, else 2.5).
 
-Which is the default and why: bench/README.md, section Temporal (``python -m bench.temporal``).
+Which is the default and why, per model: docs/heading_filter.md (``python -m bench.temporal``, the motion
+clips of bench/worlds/motion_clips.py).
 """
 from __future__ import annotations
 
@@ -38,11 +39,11 @@ from runtime.hoe.grid_filter import GridHeadingFilter
 from runtime.hoe.temporal import AngleKalman, ConfidenceGate, GatedSmoother, TrackSmoother
 
 TEMPORAL_FILTERS = ("paper", "delayed", "kalman", "grid", "raw")
-DEFAULT_TEMPORAL = "grid"  # chosen on bench.temporal's clips: bench/README.md, section Temporal
-# the default HOE cadence (runtime.hoe.schedule.parse_schedule): every person on every frame. "every:3" is the
-# fastest fixed cadence within 1 deg of it overall, but it lags fast turns by 5.5 deg more than the raw estimate
-# on bench.temporal's clips (bench/README.md, section HOE rate): a choice for a slow CPU (--target-fps uses it
-# as its bound), not the default.
+DEFAULT_TEMPORAL = "grid"  # chosen on the motion tuning clips: docs/heading_filter.md
+# the default HOE cadence (runtime.hoe.schedule.parse_schedule): every person on every frame. On the motion
+# report clips "every:2" stays within 1 deg of it overall, "every:3" costs 1.1 deg, and both lag fast turns in
+# place (turn_fast +2.4 / +5.1 deg; docs/heading_filter.md, section HOE cadence): a choice for a slow CPU
+# (--target-fps uses every:3 as its bound), not the default.
 DEFAULT_HOE_SCHEDULE = "all"
 KALMAN_GATE_CHI2 = 6.63  # the every-frame filter's outlier gate when none is set (chi-square, df 1, 99 %)
 HEADING_TEMPER_KEY = "heading_temper"  # ONNX metadata: the grid filter's tempering for this model
