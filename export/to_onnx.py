@@ -3,7 +3,9 @@
     python -m export.to_onnx --checkpoint parthoe_s.pth --output parthoe_s.onnx [--keypoints] [--int8] [--int8-7bit]
                              [--fp16]
                              [--int8-static [--calibration-video V --calibration-boxes B] [--calibration-count N]]
-                             [--check-data LABELLED_DIR [--check-device cpu|openvino]]
+                             [--check-video V | --check-images DIR | --check-bag BAG] [--check-boxes B | --detector D]
+                             [--check-data LABELLED_DIR] [--check-device cpu|openvino|cpu,openvino]
+    python -m export.to_onnx --check-only --output parthoe_s.onnx --check-video V --detector D   # judge again
     python -m export.to_onnx --random-init --output untrained.onnx          # tests and benchmarks only
 
 The graph is the ONNX contract of runtime/contract.py (names, shapes and metadata; in words:
@@ -14,6 +16,11 @@ onnxruntime and compared with PyTorch on the same random batch (N=1 and N=3); if
 more than 1e-4 the command exits 4 (a failed check; exit codes: runtime/errors.py). The metadata lets the
 runtime configure itself from the file.
 
+With ``--check-video`` (or ``--check-images``, ``--check-bag``; the people given by ``--check-boxes`` or found by
+``--detector``) every reduced-precision file written is judged against the fp32 file on person crops of that
+footage, no labels needed (export/variant_check.py, ``export.fidelity.LabelFreeTolerance``: heading change, flips,
+confidence order; docs/cpu_paths.md, "The label-free check"); ``--int8-static`` then calibrates on the same
+footage's other frames unless ``--calibration-video`` is given.
 With ``--check-data`` (a labelled set, e.g. a folder ``python -m export.synthetic`` wrote) every reduced-precision
 file written is run against the fp32 file on its crops and one line says whether it is within
 ``export.fidelity.Tolerance`` (at most 0.5 deg MAE lost on either angle, argmax equal to fp32's on 99 % of the
