@@ -187,3 +187,17 @@ def test_footage_from_an_image_folder(tmp_path):
     assert len(crops) == SMALL_VIDEO_FRAMES and "frames" in text  # one box a frame, every frame
     with pytest.raises(HoeError, match="no person in .*frames in the frames kept for this step"):
         footage_crops(Footage(images=folder, boxes=boxes), 100, part=1)  # 20 frames: all in the first block
+
+
+def test_footage_people_from_a_detector(tmp_path):
+    """--detector finds the people: a YOLOX stand-in that reports the small video's box crops every frame; one
+    that reports nobody is footage with no person (one line)."""
+    from yolox_stub import build_yolox_stub
+
+    small = write_video(tmp_path / "s.mp4", (small_video_frame(i) for i in range(SMALL_VIDEO_FRAMES)))
+    seen = build_yolox_stub(tmp_path / "det.onnx", 416, persons=[(100, 50, 180, 230, 0.9)], frame_hw=(240, 320))
+    crops, text = footage_crops(Footage(video=small, detector=seen), 100)
+    assert len(crops) == SMALL_VIDEO_FRAMES and "s.mp4" in text  # one person a frame
+    blind = build_yolox_stub(tmp_path / "blind.onnx", 416, persons=[])
+    with pytest.raises(HoeError, match="no person in .*s.mp4: the detector blind.onnx found none"):
+        footage_crops(Footage(video=small, detector=blind), 100)
