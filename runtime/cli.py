@@ -23,7 +23,8 @@ import sys
 
 from runtime.engine.session import DEVICES
 from runtime.errors import EXIT_INTERRUPTED, EXIT_OK, CommandParser, HoeError, UsageError, guarded_main
-from runtime.hoe.temporal_filters import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL, TEMPORAL_FILTERS
+from runtime.hoe.schedule import DEFAULT_HOE_SCHEDULE
+from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS
 
 MAX_IMAGE_PIXELS = 1 << 27  # 134 megapixels: larger images (or headers claiming them) are refused by OpenCV
 
@@ -94,8 +95,9 @@ def _model_options(p: argparse.ArgumentParser) -> None:
                         "which CPU: docs/cpu_paths.md")
     p.add_argument("--output-json", metavar="PATH|-", help="JSON lines, one object per frame ('-' = stdout)")
     p.add_argument("--output-video", metavar="PATH",
-                   help="annotated video: a fragmented MP4 (mp4v; name it .mp4, .m4v or .mov), readable however the "
-                        "run ends (docs/runtime.md)")
+                   help="annotated video (mp4v) in the container its name asks for: .mp4, .m4v, .mov, .mkv or .avi; "
+                        "every frame on disk as it is written, readable however the run ends (what each container "
+                        "keeps: docs/runtime.md)")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
 
 
@@ -247,7 +249,7 @@ def run(args, json_stream=None) -> int:
     import cv2
 
     from runtime.detect.boxes import ExternalBoxes
-    from runtime.io.writers import AnnotatedVideoWriter, JsonLinesWriter, check_output_path
+    from runtime.io.writers import AnnotatedVideoWriter, JsonLinesWriter, check_output_path, check_video_output_path
     from runtime.pipeline import Pipeline, PipelineConfig
     from runtime.progress import ProgressLine
     from runtime.stream import StopFlag, StopSignals, run_stream
@@ -271,7 +273,7 @@ def run(args, json_stream=None) -> int:
     if args.output_json and args.output_json != "-":
         check_output_path(args.output_json, "JSON output", inputs)
     if args.output_video:
-        check_output_path(args.output_video, "video output", inputs)
+        check_video_output_path(args.output_video, inputs)
         if args.output_json and args.output_json != "-" and os.path.abspath(args.output_json) == \
                 os.path.abspath(args.output_video):
             raise UsageError("--output-json and --output-video name the same file")

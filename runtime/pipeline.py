@@ -57,9 +57,15 @@ from runtime.engine import AutoRun
 from runtime.errors import HoeError
 from runtime.hoe.crop import cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
-from runtime.hoe.schedule import FrameBudget, HoeSchedule, ScheduleState, choose_round_robin, parse_schedule
-from runtime.hoe.temporal_filters import (
+from runtime.hoe.schedule import (
     DEFAULT_HOE_SCHEDULE,
+    FrameBudget,
+    HoeSchedule,
+    ScheduleState,
+    choose_round_robin,
+    parse_schedule,
+)
+from runtime.hoe.temporal_filters import (
     DEFAULT_TEMPORAL,
     TEMPORAL_FILTERS,
     HeadingSmoother,

@@ -16,7 +16,7 @@ default to them).
 from runtime import lazy_exports  # noqa: E402
 
 __getattr__, __all__ = lazy_exports(__name__, {
-    "DEFAULT_HOE_SCHEDULE": "runtime.hoe.temporal_filters",
+    "DEFAULT_HOE_SCHEDULE": "runtime.hoe.schedule",
     "DEFAULT_TEMPORAL": "runtime.hoe.temporal_filters",
     "EDGE_MARGIN_PX": "runtime.hoe.crop",
 })

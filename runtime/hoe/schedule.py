@@ -14,6 +14,11 @@ from typing import Protocol, runtime_checkable
 
 from runtime.errors import HoeError
 
+# the default HOE cadence (parse_schedule): every person on every frame. "every:2" and "every:3" lag fast turns in
+# place: a choice for a slow CPU (--target-fps uses every:3 as its bound), not the default; the figures:
+# docs/heading_filter.md, section HOE cadence.
+DEFAULT_HOE_SCHEDULE = "all"
+
 
 def choose_round_robin(track_ids: list[int], last_estimated: dict[int, int], budget: int | None) -> list[int]:
     """The ids to estimate this frame: all when they fit the budget, else the ``budget`` ids whose last

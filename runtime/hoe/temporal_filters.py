@@ -40,11 +40,6 @@ from runtime.hoe.temporal import AngleKalman, ConfidenceGate, GatedSmoother, Tra
 
 TEMPORAL_FILTERS = ("paper", "delayed", "kalman", "grid", "raw")
 DEFAULT_TEMPORAL = "grid"  # chosen on the motion tuning clips: docs/heading_filter.md
-# the default HOE cadence (runtime.hoe.schedule.parse_schedule): every person on every frame. On the motion
-# report clips "every:2" stays within 1 deg of it overall, "every:3" costs 1.1 deg, and both lag fast turns in
-# place (turn_fast +2.4 / +5.1 deg; docs/heading_filter.md, section HOE cadence): a choice for a slow CPU
-# (--target-fps uses every:3 as its bound), not the default.
-DEFAULT_HOE_SCHEDULE = "all"
 KALMAN_GATE_CHI2 = 6.63  # the every-frame filter's outlier gate when none is set (chi-square, df 1, 99 %)
 HEADING_TEMPER_KEY = "heading_temper"  # ONNX metadata: the grid filter's tempering for this model
 # (export/filter_calibration.py measures it); a file without it gets GridHeadingFilter's default (2.5, the
