@@ -11,7 +11,8 @@ each as the command a user runs (a new process, wall clock):
 2. ``batch 1x2``: hoe-batch on a local Ray runtime of 2 CPUs, 2 CPUs per task: one task at a time, 2 threads;
 3. ``batch 2x1``: the same runtime, 1 CPU per task: two tasks at once, 1 thread each;
 4. ``batch 2x1 --address``: the same tasks on a head of 2 CPUs started beforehand with ``ray start --head``
-   (joining a running cluster: no runtime start in the batch's time).
+   (joining a running cluster: no runtime start in the batch's time), its workers at nice 0 as in 2. and 3.
+   (``RAY_worker_niceness=0``; Ray's default, 15, would let every other process on a shared machine go first).
 
 For each: wall seconds, frames per second over all files, and for the batches the time Ray adds per file:
 ``(wall - sum(task seconds) / tasks at once) / files``, where a task's seconds (the manifest's ``time_s``) are
@@ -117,7 +118,8 @@ def running_cluster(cpus: int = 2):
     head = subprocess.Popen([str(Path(sys.executable).with_name("ray")), "start", "--head", "--block", "--port",
                              str(port), "--num-cpus", str(cpus), "--include-dashboard", "false",
                              "--disable-usage-stats", "--node-ip-address", "127.0.0.1"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                            env={**os.environ, "RAY_worker_niceness": "0"})  # as hoe-batch's local runtime
     try:
         end = time.monotonic() + 120
         while time.monotonic() < end:

@@ -21,6 +21,7 @@ import fcntl
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from runtime.batch.inputs import OUTPUT_SUFFIXES, find_recordings, output_paths, stale_temps
@@ -132,12 +133,13 @@ def run(argv=None) -> int:
     return EXIT_BROKEN if any(r["state"] == "failed" for r in table_rows) else EXIT_OK
 
 
-class _Done:
-    usage_error: str | None = None
+@dataclass
+class TodoResult:
+    usage_error: str | None = None  # the line of an option hoe-infer refused (the batch stopped on it)
 
 
 def _run_todo(args, todo, manifest, out_dir, options, kinds, files, opt_sha, model_sha):
-    result = _Done()
+    result = TodoResult()
     for r in todo:
         e = manifest.entry(r)
         e.state, e.error, e.frames, e.time_s = "pending", None, 0, 0.0

@@ -6,8 +6,8 @@ file, never half of one. Per recording (keyed by ``Recording.key``):
 
 ==============  ==========================================================================================
 state           ``done`` (outputs complete under their final names), ``failed`` (``error`` says why),
-                ``running`` (a worker holds it: only seen while a batch runs, or after one was killed),
-                ``pending`` (not started)
+                ``running`` (handed to Ray: seen while a batch runs, or after one was killed outright),
+                ``pending`` (to do: not started, or cancelled by Ctrl-C / SIGTERM)
 options_sha256  ``options.options_digest``: the hoe-infer options and the outputs asked for
 model_sha256    sha256 of the model file's bytes
 frames          frames written (the JSON lines' lines); for a failed recording, those before it broke

@@ -17,7 +17,8 @@ attempt's token) and count the attempts in the manifest. What ends an attempt:
 - the task raised (a bug): failed with the exception's first line, not retried.
 
 Connecting: ``address`` None starts a local Ray runtime for this run (``num_cpus``, default all cores, no
-dashboard); otherwise ``ray.init(address=...)`` joins a cluster (``auto``, ``HOST:PORT``, ``ray://HOST:PORT``).
+dashboard, workers at the driver's priority: ``RAY_worker_niceness=0`` unless the environment sets it);
+otherwise ``ray.init(address=...)`` joins a cluster (``auto``, ``HOST:PORT``, ``ray://HOST:PORT``).
 """
 from __future__ import annotations
 
@@ -83,6 +84,9 @@ def connect(address: str | None, num_cpus: int | None):
         elif address:
             ray.init(address=address, **kw)
         else:
+            # Ray starts its workers 15 steps nicer than the raylet; a local batch's workers run at hoe-batch's
+            # own priority instead, as hoe-infer would (the environment can still ask for Ray's 15)
+            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, **kw)
     except Exception as e:  # ConnectionError, RuntimeError, ValueError: Ray's own wording, in one line
         where = f"the Ray cluster at {address}" if address else "a local Ray runtime"
