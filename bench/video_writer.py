@@ -38,6 +38,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from runtime.errors import CommandParser, HoeError, guarded_main
+
 REPO = Path(__file__).resolve().parents[1]
 OURS = (".mp4", ".mov", ".mkv", ".avi")
 
@@ -45,7 +47,7 @@ OURS = (".mp4", ".mov", ".mkv", ".avi")
 def load_frames(video: Path, n: int) -> tuple[np.ndarray, float]:
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
-        raise SystemExit(f"error: cannot open {video}")
+        raise HoeError(f"cannot open {video}")
     fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
     frames = []
     while len(frames) < n:
@@ -55,7 +57,7 @@ def load_frames(video: Path, n: int) -> tuple[np.ndarray, float]:
         frames.append(f)
     cap.release()
     if not frames:
-        raise SystemExit(f"error: {video} has no frame")
+        raise HoeError(f"{video} has no frame")
     return np.stack(frames), fps
 
 
@@ -123,7 +125,7 @@ def variants(baseline: Path | None) -> list[tuple[str, str, str, Path | None]]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = CommandParser(prog="python -m bench.video_writer", description=__doc__.split("\n")[0])
     p.add_argument("--video", type=Path, help="clip whose frames are written (default: the demo's synthetic clip)")
     p.add_argument("--frames", type=int, default=200, help="frames written per run (default 200)")
     p.add_argument("--reps", type=int, default=3, help="runs per variant, interleaved (default 3)")
@@ -161,7 +163,7 @@ def main(argv=None) -> int:
                                        "--frames-file", str(tmp / "frames.npy"), "--fps", str(fps), "--out", str(out)],
                                       cwd=tree or REPO, env=env, capture_output=True, text=True, timeout=600)
                 if proc.returncode != 0:
-                    raise SystemExit(f"error: {name} failed: {proc.stderr.strip()[-500:]}")
+                    raise HoeError(f"{name} failed: {proc.stderr.strip()[-500:]}")
                 runs[name].append(json.loads(proc.stdout.strip().splitlines()[-1]))
         load1 = loadavg()
     n, (h, w) = len(frames), frames.shape[1:3]
@@ -192,4 +194,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(guarded_main(main))
