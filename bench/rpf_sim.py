@@ -27,12 +27,12 @@ person. Sources:
   frames are outliers (front/back flips of 180 degrees or random angles) that carry low confidence, and
   bursts of frames are occluded (no estimate, the last is held). The angle goes through
   ``runtime.robot.follow.hoe_to_robot_yaw`` exactly as the runtime's output would;
-- ``hoe_gate``: the same stream through ``runtime.hoe.temporal.ConfidenceGate`` (the most confident of the last
+- ``hoe_gate``: the same stream through ``runtime.heading.temporal.ConfidenceGate`` (the most confident of the last
   5 frames, low-confidence ones dropped; the paper's rule);
-- ``hoe_gate_kalman``: the same stream through ``runtime.hoe.temporal.TrackSmoother`` (gate + circular Kalman,
+- ``hoe_gate_kalman``: the same stream through ``runtime.heading.temporal.TrackSmoother`` (gate + circular Kalman,
   coasting through occlusions).
 - ``hoe_filter``: the same stream through the runtime's default heading filter
-  (``runtime.hoe.temporal_filters``, ``PipelineConfig.temporal``), every frame, no minimum confidence.
+  (``runtime.heading.temporal_filters``, ``PipelineConfig.temporal``), every frame, no minimum confidence.
 
 Recorded mode (``--recorded RECORD.json ...``): instead of the noise model, the HOE stream is a real model's
 outputs on a rendered clip, as ``python -m bench.temporal`` recorded them through the pipeline (one record

@@ -9,7 +9,7 @@
    the boxes file: what ``hoe-infer --boxes`` runs), keeping per frame and person the estimate (official
    deg, deg_continuous, confidence, the model's distribution), the pipeline's own outputs and the tracker's
    removed ids;
-3. replay: every filter of runtime/hoe/temporal_filters.py on the recorded estimates, and ``grid+walk``, the
+3. replay: every filter of runtime/heading/temporal_filters.py on the recorded estimates, and ``grid+walk``, the
    grid filter with the walking cue (runtime/robot/walking.py; the clips' camera stands still, so the cue's
    assumption holds: the ground positions come from the recorded boxes through the clips' camera, 0.6 m up,
    focal 380 px, level), with the pipeline's own smoothing step (create a smoother when a track is first
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.errors import CommandParser, guarded_main
-from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS, make_smoother
+from runtime.heading.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS, make_smoother
 from runtime.metrics import angular_error_deg, format_phase_table, phase_mae_table
 from runtime.robot.walking import WalkingDirections
 
@@ -102,10 +102,10 @@ def model_key(model: Path) -> str:
 
 
 def model_grid_settings(model: Path) -> dict:
-    """The grid filter settings the model's metadata asks for (runtime.hoe.temporal_filters.grid_settings)."""
+    """The grid filter settings the model's metadata asks for (runtime.heading.temporal_filters.grid_settings)."""
     import onnx
 
-    from runtime.hoe.temporal_filters import grid_settings
+    from runtime.heading.temporal_filters import grid_settings
 
     return grid_settings({p.key: p.value for p in onnx.load(str(model)).metadata_props})
 
@@ -119,8 +119,8 @@ def record(clip: Path, model: Path, temporal: str = DEFAULT_TEMPORAL, **config_k
 
     key = model_key(model)
     code = hashlib.sha256(b"".join((Path(__file__).parent.parent / "runtime" / f).read_bytes()
-                                   for f in ("hoe/temporal.py", "hoe/temporal_filters.py", "hoe/grid_filter.py",
-                                             "robot/walking.py"))).hexdigest()[:8]
+                                   for f in ("heading/temporal.py", "heading/temporal_filters.py",
+                                             "heading/grid_filter.py", "robot/walking.py"))).hexdigest()[:8]
     walk = bool(config_kw.get("walk_cue"))
     cache = clip / f"record-{key}-{temporal}{'-walk' if walk else ''}.json"
     if cache.exists():

@@ -27,8 +27,8 @@ import numpy as np
 
 from bench.temporal import DEFAULT_SEEDS, clip_dirs, record, replay, scored_frames
 from runtime.errors import CommandParser, guarded_main
+from runtime.heading.temporal_filters import DEFAULT_TEMPORAL, make_smoother
 from runtime.hoe.schedule import ScheduleState, parse_schedule
-from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, make_smoother
 from runtime.metrics import angular_error_deg
 
 RATE_SCHEDULES = ("all", "every:2", "every:3", "every:4", "rr:3", "rr:2", "uncertain:3", "uncertain:2", "follow:2",

@@ -111,5 +111,5 @@ def smoothing_check(table: dict[str, dict[str, dict]]) -> str | None:
         return "no heading was reported for the visible figure: nothing to compare"
     if smoothed > raw:
         return (f"smoothed heading MAE {smoothed:.1f} deg is worse than raw {raw:.1f} deg on the whole clip: "
-                f"the temporal filter (runtime/hoe/temporal.py) makes the heading worse")
+                f"the temporal filter (runtime/heading/temporal.py) makes the heading worse")
     return None

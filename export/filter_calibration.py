@@ -3,7 +3,7 @@ measured per model and stored in the ONNX file's metadata.
 
     python -m export.filter_calibration --model model.onnx --data DIR [--write]
 
-The grid filter (runtime/hoe/grid_filter.py) turns the model's 72-bin distribution p and confidence c into a
+The grid filter (runtime/heading/grid_filter.py) turns the model's 72-bin distribution p and confidence c into a
 likelihood L_j = floor + (1 - floor) (p_j / max p)^(beta c') with c' = max(c, min_conf) and beta = ``temper``.
 For one frame on a flat prior its posterior is L / sum L, so a beta that fits the model is the one that gives
 the true heading's bin the most probability on labelled crops (a temperature fit, as in Guo et al.'s
@@ -27,11 +27,11 @@ bench.temporal --tuning), so
 Even so, on those weaker models no filter stayed within 1 deg of the raw estimate in every phase kind of the
 motion tuning clips (the smoothing lags the fast turns of a model it cannot trust), so a model with I below
 ``RAW_BELOW`` = 1 nat is marked ``heading_filter = raw``: the default ``grid`` then passes the raw estimate
-through (runtime/hoe/temporal_filters.py ``RawSmoother``), with a 1-sigma from the tempered distribution.
+through (runtime/heading/temporal_filters.py ``RawSmoother``), with a 1-sigma from the tempered distribution.
 
 Stored as metadata keys ``heading_temper`` (``METADATA_KEY``), ``heading_filter`` (``grid`` or ``raw``) and
 ``heading_temper_source`` (how many crops, beta*, I and the MAE). The runtime reads them
-(runtime/hoe/temporal_filters.py ``grid_settings``); a file without them gets the grid filter with its defaults
+(runtime/heading/temporal_filters.py ``grid_settings``); a file without them gets the grid filter with its defaults
 (the shipped demo model's setting). The export hook (export/to_onnx.py, after the parity check, given labelled
 crops): ``filter_calibration.write_metadata(onnx_path, calibrate(onnx_path, check_set))``.
 """
@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.errors import CommandParser, HoeError, guarded_main
-from runtime.hoe.temporal_filters import HEADING_FILTER_KEY, HEADING_TEMPER_KEY
+from runtime.heading.temporal_filters import HEADING_FILTER_KEY, HEADING_TEMPER_KEY
 
 METADATA_KEY = HEADING_TEMPER_KEY
 SOURCE_KEY = "heading_temper_source"

@@ -3,7 +3,7 @@
 One frame flows one way through the wings (each a package named for its stage):
 frames (io/sources.py, ros/bag_source.py) -> detections (detect/: a detector file or boxes from outside)
 -> tracks (track/) -> crops and HOE estimates (hoe/crop.py, hoe/estimator.py) -> the heading filter
-(hoe/temporal.py) -> the robot frame (robot/) -> outputs (io/writers.py, ros/).
+(heading/) -> the robot frame (robot/) -> outputs (io/writers.py, ros/).
 pipeline.py composes the stages, stream.py runs the frame loop; the engine wing (engine/) runs every ONNX file;
 cli.py is ``hoe-infer``, ros/node.py ``hoe-ros2``. The map with the seams: docs/runtime.md.
 """

@@ -23,8 +23,8 @@ import sys
 
 from runtime.engine.session import DEVICES
 from runtime.errors import EXIT_INTERRUPTED, EXIT_OK, CommandParser, HoeError, UsageError, guarded_main
+from runtime.heading.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS
 from runtime.hoe.schedule import DEFAULT_HOE_SCHEDULE
-from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS
 
 MAX_IMAGE_PIXELS = 1 << 27  # 134 megapixels: larger images (or headers claiming them) are refused by OpenCV
 

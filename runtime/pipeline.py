@@ -19,7 +19,7 @@ Per frame:
    whose last estimate is oldest go first, newborn tracks before all), are cut into ONE batch by the
    estimator, at its own input size and normalisation;
 4. hoe: ONE model call for the whole batch;
-5. smooth: per track, the heading smoother ``temporal`` names (runtime/hoe/temporal_filters.py: the paper's
+5. smooth: per track, the heading smoother ``temporal`` names (runtime/heading/temporal_filters.py: the paper's
    confidence gate over the last ``gate_window`` estimates always runs, for ``gated_deg``; the filter behind it
    gives ``smoothed_deg`` and its 1-sigma ``smoothed_std_deg``); it is created when the track is first
    reported and dropped when the tracker removes the track, so an ID never inherits another person's history.
@@ -55,6 +55,13 @@ import numpy as np
 from runtime.detect.load import check_detector_file, load_detector
 from runtime.engine import AutoRun
 from runtime.errors import HoeError
+from runtime.heading.temporal_filters import (
+    DEFAULT_TEMPORAL,
+    TEMPORAL_FILTERS,
+    HeadingSmoother,
+    grid_settings,
+    make_smoother,
+)
 from runtime.hoe.crop import cut_by_edge_mask
 from runtime.hoe.estimator import HoeEstimator
 from runtime.hoe.schedule import (
@@ -64,13 +71,6 @@ from runtime.hoe.schedule import (
     ScheduleState,
     choose_round_robin,
     parse_schedule,
-)
-from runtime.hoe.temporal_filters import (
-    DEFAULT_TEMPORAL,
-    TEMPORAL_FILTERS,
-    HeadingSmoother,
-    grid_settings,
-    make_smoother,
 )
 from runtime.robot.frame import RobotFrame
 from runtime.robot.walking import WalkingDirections
@@ -98,7 +98,7 @@ class PipelineConfig:
     # frame budget (runtime/hoe/schedule.py): detector rate and crops a frame chosen from measured stage times,
     # follow target first; replaces detect_every and hoe_schedule; None = off
     target_fps: float | None = None
-    # the heading filter (runtime/hoe/temporal_filters.py): "grid" (the model's 72 bins, every frame), "kalman"
+    # the heading filter (runtime/heading/temporal_filters.py): "grid" (the model's 72 bins, every frame), "kalman"
     # (every frame's angle), "delayed" (the gate's pick with its age), "paper" (the pick as if current)
     temporal: str = DEFAULT_TEMPORAL
     # the walking direction as a heading cue in the grid filter (runtime/robot/walking.py): needs the robot stage

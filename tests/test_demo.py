@@ -133,7 +133,7 @@ def test_the_exit_code_says_whether_smoothing_helped(shipped_run):
     if smoothed > raw:  # today's temporal filter on the shipped model (the temporal issue)
         assert res.returncode == 4
         assert last == (f"error: smoothed heading MAE {smoothed:.1f} deg is worse than raw {raw:.1f} deg on the "
-                        f"whole clip: the temporal filter (runtime/hoe/temporal.py) makes the heading worse")
+                        f"whole clip: the temporal filter (runtime/heading/temporal.py) makes the heading worse")
     else:
         assert res.returncode == 0 and not last.startswith("error:")
 
@@ -183,7 +183,7 @@ def test_the_last_step_on_constructed_files_fails_loudly(tmp_path, capsys):
     assert walk == [["walk", "2.0", "0.0", "90.0", "5"]]
     assert err.strip().splitlines()[-1] == (
         "error: smoothed heading MAE 90.0 deg is worse than raw 2.0 deg on the whole clip: the temporal filter "
-        "(runtime/hoe/temporal.py) makes the heading worse")
+        "(runtime/heading/temporal.py) makes the heading worse")
     assert (tmp_path / "heading.png").stat().st_size > 10_000
     _constructed_run(tmp_path, 1.0)
     assert report(tmp_path, tmp_path / "clip", "a test model", "test") == 0

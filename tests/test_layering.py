@@ -155,7 +155,7 @@ def test_runtime_imports_without_export_bench_or_torch():
 
 HALL = {"__init__", "cli", "pipeline", "stream", "types", "errors", "geometry", "timing", "progress", "metrics",
         "contract"}
-WINGS = {"detect", "track", "hoe", "robot", "ros", "io", "engine", "batch"}
+WINGS = {"detect", "track", "hoe", "heading", "robot", "ros", "io", "engine", "batch"}
 
 
 def wing_violations(g: dict[str, set[str]]) -> list[str]:
@@ -190,7 +190,7 @@ def test_wings_meet_only_through_their_packages():
 def test_the_wing_rule_catches_a_private_import(tmp_path):
     """The rule's own check, on a planted edge and on the allowed forms."""
     g = {"runtime.ros.bag_source": {"runtime.io.sources", "runtime.io", "runtime.types"},
-         "runtime.ros.messages": {"runtime.ros.bag_source"}, "runtime.pipeline": {"runtime.hoe.temporal"}}
+         "runtime.ros.messages": {"runtime.ros.bag_source"}, "runtime.pipeline": {"runtime.heading.temporal"}}
     assert wing_violations(g) == ["runtime.ros.bag_source -> runtime.io.sources"]
     # and on source text, through the same parser the real tree goes through
     pkg = tmp_path / "runtime"

@@ -16,9 +16,9 @@ from hypothesis.extra.numpy import arrays
 from runtime.contract import build_meta, parse_meta
 from runtime.detect.boxes import ExternalBoxes
 from runtime.errors import HoeError
+from runtime.heading.temporal import AngleKalman, ConfidenceGate, TrackSmoother
 from runtime.hoe.crop import crop_batch
 from runtime.hoe.estimator import decode_orientation
-from runtime.hoe.temporal import AngleKalman, ConfidenceGate, TrackSmoother
 from runtime.robot.camera import CameraIntrinsics
 from runtime.track.tracker import Tracker
 from runtime.types import Detections

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from runtime.geometry import wrap_pi
-from runtime.hoe.temporal import ConfidenceGate, TrackSmoother
-from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, make_smoother
+from runtime.heading.temporal import ConfidenceGate, TrackSmoother
+from runtime.heading.temporal_filters import DEFAULT_TEMPORAL, make_smoother
 
 # --------------------------------------------------------------------------------------------------
 # The person
@@ -253,7 +253,7 @@ class RawHoeSource:
 
 
 class GatedHoeSource:
-    """``runtime.hoe.temporal.ConfidenceGate``: the most confident of the last frames, above a minimum."""
+    """``runtime.heading.temporal.ConfidenceGate``: the most confident of the last frames, above a minimum."""
 
     def __init__(self, window: int, min_confidence: float):
         self.gate = ConfidenceGate(window=window, min_confidence=min_confidence)
@@ -267,7 +267,7 @@ class GatedHoeSource:
 
 
 class SmoothedHoeSource:
-    """``runtime.hoe.temporal.TrackSmoother``: the gate followed by the circular Kalman filter."""
+    """``runtime.heading.temporal.TrackSmoother``: the gate followed by the circular Kalman filter."""
 
     def __init__(self, window: int, min_confidence: float, dt: float):
         self.smoother = TrackSmoother(window=window, min_confidence=min_confidence, dt=dt)
@@ -281,7 +281,7 @@ class SmoothedHoeSource:
 
 
 class FilterHoeSource:
-    """``runtime.hoe.temporal_filters.make_smoother(kind)``: the runtime's heading filters (default: the
+    """``runtime.heading.temporal_filters.make_smoother(kind)``: the runtime's heading filters (default: the
     pipeline's), fed every frame's angle, confidence and (recorded streams) distribution."""
 
     def __init__(self, kind: str, window: int, min_confidence: float, dt: float, bin_offset_deg: float = 0.0):

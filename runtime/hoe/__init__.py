@@ -1,13 +1,12 @@
-"""The hoe wing: tracks -> crops -> Part-HOE estimates -> the temporal filter.
+"""The hoe wing: tracks -> crops -> Part-HOE estimates (the heading filter that follows is the heading wing).
 
 The file's contract (names, sizes, metadata) is runtime/contract.py and the engines the engine wing
 (runtime/engine/), both below this wing; crop.py cuts and normalises the person crops; estimator.py runs the
-model on an engine session and decodes its outputs; temporal.py filters the heading per track. Details:
-docs/onnx_contract.md, docs/preprocessing_and_angles.md, docs/runtime.md.
+model on an engine session and decodes its outputs; schedule.py decides which persons get HOE on a frame.
+Details: docs/onnx_contract.md, docs/preprocessing_and_angles.md, docs/runtime.md.
 
 Exports to the other wings: the crop's ``EDGE_MARGIN_PX`` (the robot frame uses the same edge rule); the
-default filter and HOE cadence (``DEFAULT_TEMPORAL``, ``DEFAULT_HOE_SCHEDULE``: the live node's parameters
-default to them).
+default HOE cadence (``DEFAULT_HOE_SCHEDULE``: the live node's parameter defaults to it).
 """
 
 
@@ -17,6 +16,5 @@ from runtime import lazy_exports  # noqa: E402
 
 __getattr__, __all__ = lazy_exports(__name__, {
     "DEFAULT_HOE_SCHEDULE": "runtime.hoe.schedule",
-    "DEFAULT_TEMPORAL": "runtime.hoe.temporal_filters",
     "EDGE_MARGIN_PX": "runtime.hoe.crop",
 })

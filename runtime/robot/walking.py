@@ -3,7 +3,7 @@
 
 People walking at a normal pace face the way they go; the model's typical failure, a front/back flip that
 lasts a second or two, is then the one error the walk direction rules out. This module measures that
-direction; the grid filter (runtime/hoe/grid_filter.py, its walking cue) multiplies it in.
+direction; the grid filter (runtime/heading/grid_filter.py, its walking cue) multiplies it in.
 
 Per track, the ground positions p_i = (x_i, y_i) of its observed boxes (the robot frame of
 runtime/robot/camera.py, ``RobotFrame.walk_positions``: from aligned depth where the robot stage reads it,

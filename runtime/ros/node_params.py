@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 from runtime.engine import DEVICES
 from runtime.errors import HoeError
-from runtime.hoe import DEFAULT_HOE_SCHEDULE, DEFAULT_TEMPORAL
+from runtime.heading import DEFAULT_TEMPORAL
+from runtime.hoe import DEFAULT_HOE_SCHEDULE
 from runtime.robot import RobotOptions, build_robot_stage
 from runtime.track import RECOVERY_ON
 

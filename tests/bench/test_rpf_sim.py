@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-import runtime.hoe.temporal
+import runtime.heading.temporal
 import runtime.robot.follow
 from bench import rpf_sim
 from bench.rpf_sim import MODES, SOURCES, SimConfig, run_study, simulate
@@ -33,8 +33,8 @@ def study():
 def test_reuses_the_runtime_modules_not_copies():
     assert rpf_sim.follow_pose is runtime.robot.follow.follow_pose
     assert rpf_sim.hoe_to_robot_yaw is runtime.robot.follow.hoe_to_robot_yaw
-    assert following.ConfidenceGate is runtime.hoe.temporal.ConfidenceGate  # the sources of the simulated world
-    assert following.TrackSmoother is runtime.hoe.temporal.TrackSmoother
+    assert following.ConfidenceGate is runtime.heading.temporal.ConfidenceGate  # the sources of the simulated world
+    assert following.TrackSmoother is runtime.heading.temporal.TrackSmoother
 
 
 def test_person_paths_follow_the_script():

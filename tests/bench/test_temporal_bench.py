@@ -9,7 +9,7 @@ from bench.temporal import oracle_headings, replay
 from bench.temporal_rate import replay_crowd
 from bench.worlds.heading_clips import PHASES, make_script, script_rows, walk_yaw
 from export.synthetic.figure import facing_vector
-from runtime.hoe.temporal import TrackSmoother
+from runtime.heading.temporal import TrackSmoother
 from runtime.metrics import format_phase_table, phase_mae_table
 
 

@@ -65,7 +65,7 @@ def test_filter_temper_rule_by_hand():
 
 
 def test_runtime_reads_the_stored_temper_and_refuses_nonsense():
-    from runtime.hoe.temporal_filters import grid_settings, make_smoother
+    from runtime.heading.temporal_filters import grid_settings, make_smoother
 
     assert grid_settings({METADATA_KEY: "0.42"}) == {"temper": 0.42}
     assert grid_settings({}) == {} and grid_settings({METADATA_KEY: "x"}) == {}
@@ -75,7 +75,7 @@ def test_runtime_reads_the_stored_temper_and_refuses_nonsense():
 
 def test_weak_models_are_marked_raw_and_grid_then_passes_the_estimate_through():
     from export.filter_calibration import filter_kind
-    from runtime.hoe.temporal_filters import HEADING_FILTER_KEY, RawSmoother, grid_settings, make_smoother
+    from runtime.heading.temporal_filters import HEADING_FILTER_KEY, RawSmoother, grid_settings, make_smoother
 
     assert filter_kind(0.67) == "raw" and filter_kind(1.63) == "grid"
     kw = grid_settings({HEADING_FILTER_KEY: "raw", METADATA_KEY: "0.44"})

@@ -1,4 +1,4 @@
-"""The heading filters of runtime/hoe/temporal_filters.py and grid_filter.py against hand-worked values.
+"""The heading filters of runtime/heading/temporal_filters.py and grid_filter.py against hand-worked values.
 
 References: for the delayed update, the fact that a noise-free constant-rate turn is a fixed point of it
 (worked out below); for the grid filter, its first read-out worked by hand and its motion step against a
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from runtime.hoe.grid_filter import GridHeadingFilter
-from runtime.hoe.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS, make_smoother
+from runtime.heading.grid_filter import GridHeadingFilter
+from runtime.heading.temporal_filters import DEFAULT_TEMPORAL, TEMPORAL_FILTERS, make_smoother
 
 
 def circ(a, b):

@@ -1,4 +1,4 @@
-"""Confidence gate and circular Kalman filter (runtime/hoe/temporal.py), including the 359/0 wrap.
+"""Confidence gate and circular Kalman filter (runtime/heading/temporal.py), including the 359/0 wrap.
 
 References: a hand-written (deg, conf) sequence for the gate; the Kalman equations worked by hand for one
 step, and a plain-NumPy 2-state Kalman filter with wrapped innovation written out below (not filterpy).
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from runtime.hoe.temporal import AngleKalman, ConfidenceGate, TrackSmoother, wrap180, wrap360
+from runtime.heading.temporal import AngleKalman, ConfidenceGate, TrackSmoother, wrap180, wrap360
 
 
 def circ(a, b):

@@ -1,4 +1,4 @@
-"""The grid filter's guard (runtime/hoe/grid_filter.py, "Guard"): its CUSUM worked by hand on an 8-bin table,
+"""The grid filter's guard (runtime/heading/grid_filter.py, "Guard"): its CUSUM worked by hand on an 8-bin table,
 and hand-made sequences: a lasting flip it must follow, a one-frame flip it must ignore, a slow turn while
 walking.
 """
@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from runtime.hoe.grid_filter import GridHeadingFilter
+from runtime.heading.grid_filter import GridHeadingFilter
 
 F = 0.01  # the floor of the hand-worked case
 

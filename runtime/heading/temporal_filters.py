@@ -35,8 +35,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from runtime.hoe.grid_filter import GridHeadingFilter
-from runtime.hoe.temporal import AngleKalman, ConfidenceGate, GatedSmoother, TrackSmoother
+from runtime.heading.grid_filter import GridHeadingFilter
+from runtime.heading.temporal import AngleKalman, ConfidenceGate, GatedSmoother, TrackSmoother
 
 TEMPORAL_FILTERS = ("paper", "delayed", "kalman", "grid", "raw")
 DEFAULT_TEMPORAL = "grid"  # chosen on the motion tuning clips: docs/heading_filter.md

@@ -65,7 +65,7 @@ import math
 
 import numpy as np
 
-from runtime.hoe.temporal import usable
+from runtime.heading.temporal import usable
 
 
 class GridHeadingFilter:
