@@ -313,6 +313,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exported.parity_error()}", file=sys.stderr)
         return EXIT_CHECK_FAILED
     model = exported.model
+    if args.check_data is not None:  # the heading filter's settings for this model, before any variant copies the
+        # metadata (docs/heading_filter.md, "Per-model tempering")
+        from export.filter_calibration import calibrate, write_metadata
+        entries = calibrate(args.output, args.check_data)
+        write_metadata(args.output, entries)
+        print(f"heading filter settings of {args.output.name} from {args.check_data}: "
+              + ", ".join(f"{k} = {v}" for k, v in entries.items()))
     check = None
     if args.check_data is not None and variants:
         check = FidelityCheck.labelled(args.output, args.check_data, args.check_limit, args.check_device)

@@ -195,6 +195,11 @@ def test_to_onnx_check_data_writes_the_verdict_auto_reads(tmp_path, capsys):
     assert read_metadata(tmp_path / "m.int8.onnx")["fidelity"] == f"cpu@{cls}={verdict}"
     got, _ = candidates(out, ["cpu"], cls)
     assert {c.path.name for c in got} == ({"m.onnx", "m.int8.onnx"} if verdict == "pass" else {"m.onnx"})
+    # the heading filter's settings, measured on the same labelled set, in the fp32 file and the variant made from
+    # it: a random-init model tells nothing about the heading (well under 1 nat a crop), so it is marked raw
+    for name in ("m.onnx", "m.int8.onnx"):
+        meta = read_metadata(tmp_path / name)
+        assert meta["heading_filter"] == "raw" and float(meta["heading_temper"]) < 0.5, (name, meta)
     assert to_onnx.main(["--random-init", "--config", "tiny", "--output", str(out), "--check-data", str(data),
                          "--check-device", "gpu"]) == 1
     assert "--check-device takes cpu, openvino" in capsys.readouterr().err
