@@ -231,6 +231,9 @@ class AnnotatedVideoWriter:
             s.codec_context.gop_size = self.GOP
             s.codec_context.bit_rate = int(min(1.5 * float(rate) * self.size[0] * self.size[1], 2**31 - 1))
             s.codec_context.qmin = 3
+            # one encoder thread: the same bytes on every machine (slices follow the thread count), and the
+            # cores stay with the engines (the encoder takes about 1 ms a frame at 768 x 576)
+            s.codec_context.thread_count = 1
         except self._errors as e:
             self._file.close()
             raise HoeError(f"cannot write video output {self.path}: FFmpeg refused the {self._muxer} muxer or "
