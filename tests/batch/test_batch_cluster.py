@@ -24,7 +24,7 @@ import pytest
 from runtime.errors import EXIT_BROKEN, EXIT_OK
 
 from conftest import REPO, SMALL_VIDEO_FRAMES, small_video_frame, write_video
-from output_readers import bag_counts, json_frames, video_frames
+from output_readers import bag_counts, json_frames, mcap_counts, video_frames
 
 ray = pytest.importorskip("ray")  # the optional [batch] extra
 sys.path.insert(0, str(REPO / "tests" / "ros"))  # the bag writer of the bag tests (rosbags' own writers)
@@ -137,7 +137,7 @@ def recordings(tmp_path_factory) -> Path:
 def first_batch(cluster, recordings, hoe_model_tiny, yolox_stub_model, tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
     proc = hoe_batch(recordings, "--output-dir", out, "--model", hoe_model_tiny, "--detector", yolox_stub_model,
-                     "--output-bag", address=cluster.gcs)
+                     "--output-bag", "--output-mcap", address=cluster.gcs)
     return out, proc
 
 
@@ -160,6 +160,7 @@ def test_outputs_are_hoe_infers_byte_for_byte(first_batch, recordings, hoe_model
         assert e["model_sha256"] == model_sha and len(e["options_sha256"]) == 64 and e["time_s"] > 0
         counts = bag_counts(out / f"{key}.hoe_bag")  # the bag output, renamed as a folder, opens with rosbags
         assert counts.get("/hoe/detections") == frames, counts
+        assert mcap_counts(out / f"{key}.foxglove.mcap").get("/hoe/annotations") == frames  # the mcap library
     assert leftovers(out) == []  # no temporary output, no claim
     assert "4 recordings: 4 done, 0 skipped" in proc.stdout
 
@@ -170,7 +171,7 @@ def test_a_second_run_does_no_work(first_batch, cluster, recordings, hoe_model_t
               if p.is_file() and p.name not in ("manifest.json", ".hoe-batch.lock")}
     entries = manifest(out)
     proc = hoe_batch(recordings, "--output-dir", out, "--model", hoe_model_tiny, "--detector", yolox_stub_model,
-                     "--output-bag", address=cluster.gcs)
+                     "--output-bag", "--output-mcap", address=cluster.gcs)
     assert proc.returncode == EXIT_OK, proc.stderr[-3000:]
     assert "4 recordings: 0 done, 4 skipped" in proc.stdout and "0 frames" in proc.stdout
     assert {p: p.stat().st_mtime_ns for p in before} == before  # not one output written again
@@ -185,7 +186,7 @@ def test_a_changed_option_or_model_redoes_all_and_a_moved_model_nothing(first_ba
     out = tmp_path / "out"
     shutil.copytree(first_batch[0], out)
     first = manifest(out)
-    common = ["--output-dir", out, "--detector", yolox_stub_model, "--output-bag"]
+    common = ["--output-dir", out, "--detector", yolox_stub_model, "--output-bag", "--output-mcap"]
     proc = hoe_batch(recordings, *common, "--model", hoe_model_tiny, "--detect-every", 2, address=cluster.gcs)
     assert proc.returncode == EXIT_OK, proc.stderr[-3000:]
     changed = manifest(out)
