@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -111,7 +112,10 @@ def run_batch(rec: Path, model: Path, det: Path, out: Path, cpus_per_task: int,
 @contextlib.contextmanager
 def running_cluster(cpus: int = 2):
     """A Ray head of ``cpus`` CPUs started with Ray's own command (``ray start --head --block``), its address;
-    its process group is killed at the end."""
+    its process group is killed at the end. Ray 2.61 refuses a head without a token: the bench's own goes in
+    RAY_AUTH_TOKEN while the head lives (hoe-batch, started from here, inherits it)."""
+    token_before = os.environ.get("RAY_AUTH_TOKEN")
+    os.environ["RAY_AUTH_TOKEN"] = token_before or secrets.token_hex(32)
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
@@ -131,6 +135,8 @@ def running_cluster(cpus: int = 2):
     finally:
         os.killpg(head.pid, signal.SIGKILL)
         head.wait(timeout=30)
+        if token_before is None:
+            del os.environ["RAY_AUTH_TOKEN"]
 
 
 def ray_parts(n_tasks: int = 200) -> tuple[float, float]:

@@ -31,6 +31,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from runtime.batch.task import Job, Outcome, ShippedFile, read_claim, remove_outputs, run_recording
 from runtime.errors import (
@@ -71,11 +72,24 @@ def check_reachable(address: str, timeout_s: float = 5.0) -> None:
                        "--head' running there, and the port open?)") from None
 
 
+def check_token(address: str) -> None:
+    """Since Ray 2.61 every cluster authenticates with a token (RAY_AUTH_MODE=token by default); a driver with
+    none crashes inside Ray with a C++ stack. Where the token is looked for: RAY_AUTH_TOKEN, the file
+    RAY_AUTH_TOKEN_PATH names, ~/.ray/auth_token."""
+    if os.environ.get("RAY_AUTH_MODE", "token") != "token" or os.environ.get("RAY_AUTH_TOKEN"):
+        return
+    path = Path(os.environ.get("RAY_AUTH_TOKEN_PATH") or Path.home() / ".ray" / "auth_token")
+    if not path.is_file():
+        raise HoeError(f"joining the Ray cluster at {address} needs its token: run 'ray get-auth-token' on the "
+                       f"head and copy it to {path} here (or set RAY_AUTH_TOKEN)")
+
+
 def connect(address: str | None, num_cpus: int | None):
     """ray.init for the batch; HoeError when the cluster cannot be reached."""
     ray = import_ray()
     if address:
         check_reachable(address)
+        check_token(address)
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a batch run never reports usage anywhere
     kw = {"logging_level": logging.WARNING, "log_to_driver": False}
     try:

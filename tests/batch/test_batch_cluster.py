@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -68,7 +69,15 @@ class Cluster:
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """A two-node Ray cluster (head + worker, 1 CPU each); both process groups are killed at the end."""
+    """A two-node Ray cluster (head + worker, 1 CPU each); both process groups are killed at the end. Ray's
+    token (Ray 2.61 refuses a head without one) is this module's own, in RAY_AUTH_TOKEN for every process the
+    tests start: nothing is written to ~/.ray."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))
+        yield from _cluster(tmp_path_factory)
+
+
+def _cluster(tmp_path_factory):
     logs = tmp_path_factory.mktemp("ray_logs")
     port, client_port = free_port(), free_port()
     nodes = [start_node(["--head", "--port", str(port), "--include-dashboard", "false", "--ray-client-server-port",
@@ -352,6 +361,17 @@ def test_usage_and_setup_errors_are_one_line(tmp_path, hoe_model_tiny, yolox_stu
     with pytest.raises(SystemExit) as stop:  # argparse: a missing option is exit 2 with its usage line
         main(["x", "--output-dir", str(tmp_path / "o"), "--model", str(hoe_model_tiny)])
     assert stop.value.code == 2 and "--detector" in capsys.readouterr().err
+
+
+def test_a_cluster_without_its_token_is_one_line(cluster, tmp_path, hoe_model_tiny, yolox_stub_model,
+                                                 monkeypatch):
+    monkeypatch.delenv("RAY_AUTH_TOKEN")
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(tmp_path / "no_token"))
+    video(tmp_path / "rec" / "a.mp4")
+    proc = hoe_batch(tmp_path / "rec", "--output-dir", tmp_path / "o", "--model", hoe_model_tiny, "--detector",
+                     yolox_stub_model, address=cluster.gcs, timeout=120)
+    errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("error: ")]
+    assert proc.returncode == 1 and len(errors) == 1 and "needs its token" in errors[0], proc.stderr[-2000:]
 
 
 def test_an_unreachable_cluster_is_one_line(tmp_path, hoe_model_tiny, yolox_stub_model):
