@@ -75,9 +75,10 @@ def test_every_command_has_version_and_refuses_a_bad_option_with_2(mod):
     assert err.startswith("usage: ") and f"python -m {mod}: error: " in err  # argparse's own two-part message
 
 
-@pytest.mark.parametrize("entry,prog", [("runtime.cli", "hoe-infer"), ("runtime.ros.node", "hoe-ros2")])
+@pytest.mark.parametrize("entry,prog", [("runtime.cli", "hoe-infer"), ("runtime.ros.node", "hoe-ros2"),
+                                        ("runtime.batch.cli", "hoe-batch")])
 def test_console_scripts_version_and_bad_option(entry, prog):
-    """hoe-infer and hoe-ros2 (its own options, before --ros-args; with or without rclpy) follow the same
+    """hoe-infer, hoe-ros2 (its own options, before --ros-args; with or without rclpy) and hoe-batch follow the same
     conventions."""
     import importlib
 
@@ -142,9 +143,11 @@ def test_a_real_command_exits_130_on_sigterm(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-m", "export.synthetic", "--out", str(out), "--count", "100000"],
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    images = out / "images"  # the data set's writer puts the images there
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (out.is_dir() and len(os.listdir(out)) >= 3):
+    while time.monotonic() < deadline and not (images.is_dir() and len(os.listdir(images)) >= 3):
         time.sleep(0.1)
+    assert time.monotonic() < deadline, "no image was written in 60 s"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == EXIT_INTERRUPTED, err[-1000:]
