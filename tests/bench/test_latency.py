@@ -351,6 +351,7 @@ def test_gemm_probe_graphs_compute_the_product(tmp_path):
     from onnx import numpy_helper
 
     from bench.latency.floor import gemm_files
+    from runtime.engine.session import session_options
 
     files = gemm_files(tmp_path, 32)
     rng = np.random.default_rng(3)
@@ -359,7 +360,9 @@ def test_gemm_probe_graphs_compute_the_product(tmp_path):
     for kind, a in (("fp32", a32), ("matmulinteger", a8), ("qdq", a32)):
         model = onnx.load(str(files[kind]))
         w = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
-        y = ort.InferenceSession(str(files[kind]), providers=["CPUExecutionProvider"]).run(None, {"A": a})[0]
+        # the engine's options: once an earlier test made onnxruntime's process-wide pool, a plain session is refused
+        y = ort.InferenceSession(str(files[kind]), sess_options=session_options(),
+                                 providers=["CPUExecutionProvider"]).run(None, {"A": a})[0]
         if kind == "fp32":
             np.testing.assert_allclose(y, a @ w["B"], rtol=1e-4, atol=1e-4)
         elif kind == "matmulinteger":
