@@ -59,6 +59,10 @@ def dry_run(words: list[str], monkeypatch) -> argparse.Namespace:
             from runtime.cli import main
 
             main(words[1:])
+        elif words[0] == "hoe-batch":
+            from runtime.batch.cli import main
+
+            main(words[1:])
         elif words[:2] == ["python", "-m"]:
             old = sys.argv
             sys.argv = [words[2], *words[3:]]
