@@ -10,14 +10,16 @@ step-marked ``update``):
   detector frame (its one-frame false positive never uses an id).
 - CONFIRMED: has an id (the next one, given at confirmation, unique per tracker, never reused) and was
   matched at the last detector frame: reported. Unmatched at a detector frame -> LOST.
-- LOST: has an id, coasts on its constant-velocity prediction, not reported; any matching stage may
-  find it again (-> CONFIRMED, same id). More than ``max_misses`` frames without a match -> REMOVED.
+- LOST: has an id, coasts on its constant-velocity prediction (for ``coast_misses`` frames, then it stands
+  where it got to), not reported; any matching stage may find it again (-> CONFIRMED, same id). More
+  than ``max_misses`` frames without a match -> REMOVED.
 - REMOVED: ended; its id is listed once in ``removed_ids`` (the caller drops per-track state).
 
 Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying the costs:
 1. predict every filter one frame (``runtime.track.box_filter``: one vectorised filter for all tracks; a
-   lost track's height velocity is zeroed first, as ByteTrack does, and its centre kept within
-   ``max_coast`` heights of its last matched box); split the valid detections into high (score >=
+   lost track's height velocity is zeroed first, as ByteTrack does, its centre velocity too once it has
+   coasted ``coast_misses`` frames, and its centre is kept within ``max_coast`` heights of its last matched
+   box); split the valid detections into high (score >=
    ``high_thr``) and low (``low_thr`` <= score < ``high_thr``);
 2. high detections against the confirmed and lost tracks: Hungarian on 1 - score * sim (ByteTrack's
    score fusion) with ``sim`` the part-aware similarity of the predicted full-body box and the detection
@@ -116,8 +118,10 @@ class TrackerConfig:
     unmatched_cost: float = 0.6  # stage 2 counts each track and each detection it leaves unmatched as this cost
     #   (ByteTrack's lapjv: half its gate, 0.4), so a forced poor pair is not taken to match one more (issue 35,
     #   MOT17); 0 = off: as many pairs as the gate allows
-    max_misses: int = 13  # a track with more consecutive frames than this without a match is removed (1.3 s,
-    #   BoT-SORT's budget; 20 before issue 26's fourth round: real walkers, docs/tracking.md)
+    max_misses: int = 25  # a track with more consecutive frames than this without a match is removed (2.5 s;
+    #   13 before issue 35's second round, when a lost track coasted on its velocity to the end: docs/tracking.md)
+    coast_misses: int = 13  # a lost track moves on its velocity until it has missed more frames than this (1.3 s),
+    #   then stands where it got to: past a second the constant-velocity guess drifts onto others; >= max_misses: off
     recover_max_misses: int = 0  # recovery stage: tracks unmatched for fewer frames than this (10 before issue 26
     #   round 4; off: wrong on a third to a half of its matches among real walkers, docs/tracking.md); 0 = off
     recover_motion: bool = True  # recovery near the path last box -> prediction (False: near the last box)
@@ -128,8 +132,8 @@ class TrackerConfig:
     max_shrink: float = 0.2  # a full-box match may bring the track's height down to h_pred / (1 + max_shrink) a
     #   frame, no lower: a shorter box is a part (head and shoulders, legs) whose part test failed on width
     #   (issue 26, fifth round; docs/tracking.md, stage 6); 0 = off
-    frame_rate: float = 10.0  # frames per second of the stream: max_misses and recover_max_misses are counted
-    #   at 10 fps (the rate they were measured at) and scaled by frame_rate / 10, so they mean the same time
+    frame_rate: float = 10.0  # frames per second of the stream: max_misses, coast_misses, recover_max_misses are
+    #   counted at 10 fps (the rate they were measured at) and scaled by frame_rate / 10, so they mean the same time
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.low_thr <= self.high_thr:
@@ -148,6 +152,8 @@ class TrackerConfig:
         if self.max_misses < 0 or self.recover_max_misses < 0:
             raise HoeError(f"max_misses and recover_max_misses must be >= 0, got {self.max_misses}, "
                            f"{self.recover_max_misses}")
+        if self.coast_misses < 0:
+            raise HoeError(f"coast_misses must be >= 0 (frames at 10 fps), got {self.coast_misses}")
         if not (math.isfinite(self.frame_rate) and self.frame_rate > 0):
             raise HoeError(f"frame_rate must be a positive number of frames per second, got {self.frame_rate}")
         if not (self.max_coast >= 0 and self.recover_dist >= 0 and self.recover_height_ratio >= 1):
@@ -306,9 +312,12 @@ class Tracker:
         """Predict every filter one frame (lost ones: height velocity zeroed, coast bounded); age += 1.
         Returns the (N, 4) predicted boxes."""
         x = self._kf.x
+        coast = self.config.coast_misses * self.config.rate_scale
         for i, t in enumerate(self._tracks):
             if t.state is TrackState.LOST:
                 x[i, 7] = 0.0  # freeze the height velocity (ByteTrack)
+                if t.misses > coast:  # missed more than coast_misses frames: it waits where it got to
+                    x[i, 4:6] = 0.0
                 self._bound_coast(i, t)
             t.age += 1
         self._kf.predict()

@@ -55,7 +55,7 @@ def test_a_ghost_does_not_take_a_walker_passing_through_it():
 
 def test_a_ghost_does_not_take_a_walker_at_10_fps_either():
     """The case above at 10 fps (A at 3 px a frame, at B's spot on frame 36; B seen up to frame 25, so lost
-    10 frames: within the 1.3 s budget). The same costs: ghost 0.152 + lost cost, A 0.264. Until issue 26's
+    10 frames: within the 2.5 s budget). The same costs: ghost 0.152 + lost cost, A 0.264. Until issue 26's
     fourth round the lost cost fell with the frame rate, 0.2 * 10 / 30 = 0.067 at 10 fps, and the ghost won
     (0.219 < 0.264): on real pedestrian trajectories at 10 fps that scaling cost a fifth of our ID switches
     (docs/tracking.md). Now it is 0.2 at every rate: 0.352, A keeps its id."""

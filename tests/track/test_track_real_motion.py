@@ -9,8 +9,8 @@ run against it (``Tracker()``, it has no ``frame_rate``) they give ids {1, 2} in
   stopped; its prediction walked on 37 px (no overlap with a 40 px wide box) and the 10-frame recovery window
   (0.33 s at 30 fps) had closed: a new id.
 
-(Fourth round: the lost budget is 13 frames at 10 fps, 1.3 s, and the recovery stage is off by default:
-the stop-and-go case needs ``recover_max_misses=10``; the 1.2 s occlusion still fits.)
+(Fourth round: the recovery stage is off by default, so the stop-and-go case needs ``recover_max_misses=10``;
+the lost budget, 1.3 s then, 2.5 s since issue 35's second round, holds the 1.2 s occlusion.)
 
 (Issue 35 removed the two OC-SORT ideas borrowed in issue 26, the re-update after a gap and the direction
 term: off by default, they did not pay on MOT17 with real detections either.)
@@ -45,7 +45,7 @@ def ids(reports) -> set[int]:
 def test_long_occlusion_at_30_fps_keeps_the_id():
     frames = [[box(100 + 1.0 * f)] if not 30 <= f < 66 else [] for f in range(100)]
     assert ids(run(frames, frame_rate=30)) == {1}
-    # the same occlusion at 10 fps is 3.6 s, past the 1.3 s budget: a new id is right there
+    # the same occlusion at 10 fps is 3.6 s, past the 2.5 s budget: a new id is right there
     assert ids(run(frames, frame_rate=10)) == {1, 2}
 
 
@@ -66,7 +66,8 @@ def test_stop_and_go_behind_an_occluder_at_30_fps_keeps_the_id():
 
 def test_frame_rate_scales_the_budgets_and_is_validated():
     c = Tracker(frame_rate=25).config
-    assert c.rate_scale == 2.5 and c.max_misses * c.rate_scale == 32.5  # 1.3 s at 25 fps
+    assert c.rate_scale == 2.5 and c.max_misses * c.rate_scale == 62.5  # 2.5 s at 25 fps
+    assert c.coast_misses * c.rate_scale == 32.5  # 1.3 s
     for bad in (0, -5, float("nan"), float("inf")):
         with pytest.raises(HoeError, match="frame_rate"):
             Tracker(frame_rate=bad)

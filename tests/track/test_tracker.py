@@ -326,7 +326,7 @@ def test_a_lost_tracks_coast_stays_near_its_last_box():
     # velocity coast ends 260 px further, where another person C then appears and would take A's id.
     # Bounded at max_coast = 2 heights (200 px), A's coast stops 60 px short: C gets a new id.
     def run(**kw):
-        tr = T(max_misses=30, **kw)
+        tr = T(max_misses=30, coast_misses=30, **kw)  # coasting to the end: the bound alone
         for f in range(10):
             tr.update(dets([box(100 + 10 * f, 100)]))
         for f in range(25):
@@ -336,6 +336,23 @@ def test_a_lost_tracks_coast_stays_near_its_last_box():
     assert run(recover_max_misses=0, max_coast=float("inf")) == [1]  # the fly-away this bound prevents
     assert run() == [2]
     assert run(max_coast=3.0) == [1]  # 300 px: the bound is what made the difference
+
+
+def test_a_lost_track_stops_after_coast_misses_and_waits_there():
+    # A walks right at 10 px/frame (x1 190 at its last match, frame 9) and goes unseen for 20 frames (10 fps).
+    # It moves on its velocity while it has missed at most coast_misses = 13 frames: the predictions of frames
+    # 10-23, 14 steps, to x1 ~330; then it stands. Coasting to the end it would be at 190 + 21 * 10 = 400.
+    # A person at 330 is A (same id); one at 400 is somebody else (new id); with the rule off, the reverse.
+    def run(x1, **kw):
+        tr = T(max_misses=30, max_coast=float("inf"), **kw)
+        for f in range(10):
+            tr.update(dets([box(100 + 10 * f, 100)]))
+        for f in range(20):
+            assert tr.update(Detections.empty()) == []
+        return [t.id for t in tr.update(dets([box(x1, 100)]))]
+    assert run(330) == [1] and run(400) == [2]  # the default, coast_misses 13
+    assert run(330, coast_misses=30) == [2] and run(400, coast_misses=30) == [1]  # off: the constant-velocity guess
+    assert run(400, frame_rate=20) == [1]  # at 20 fps 20 frames are 1 s, under 1.3 s: it never stopped
 
 
 def test_recovery_bridges_a_splice_in_the_video():
