@@ -245,10 +245,10 @@ def record_verdict(path: str | Path, device: str, ok: bool, figures: dict | None
     with ``figures``, what it was judged on under ``fidelity_figures`` (JSON, by the same key); returns the
     file's verdicts. The file is replaced whole (written beside it, then renamed): never left half written."""
     import json
-    import os
 
     import onnx
 
+    from export.quantize import save_with_metadata
     from runtime.contract import FIDELITY, FIDELITY_FIGURES, format_fidelity, parse_fidelity
 
     path = Path(path)
@@ -265,15 +265,7 @@ def record_verdict(path: str | Path, device: str, ok: bool, figures: dict | None
         table = table if isinstance(table, dict) else {}
         table[device] = {"verdict": verdicts[device], **figures}
         props[FIDELITY_FIGURES] = json.dumps(table, sort_keys=True)
-    del model.metadata_props[:]
-    for k, v in props.items():
-        model.metadata_props.add(key=k, value=v)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        onnx.save(model, str(tmp))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    save_with_metadata(model, props, path)
     return verdicts
 
 

@@ -118,16 +118,10 @@ def calibrate(onnx_path, data_dir) -> dict[str, str]:
 
 
 def write_metadata(onnx_path, entries: dict[str, str]) -> None:
-    """Add (or replace) metadata entries of an ONNX file in place."""
-    import onnx
+    """Add (or replace) the calibration's metadata entries of an ONNX file in place (export.quantize's writer)."""
+    from export.quantize import update_metadata
 
-    model = onnx.load(str(onnx_path))
-    props = {p.key: p.value for p in model.metadata_props}
-    props.update(entries)
-    del model.metadata_props[:]
-    for key, value in props.items():
-        model.metadata_props.add(key=key, value=value)
-    onnx.save(model, str(onnx_path))
+    update_metadata(onnx_path, entries)
 
 
 def main(argv=None) -> int:

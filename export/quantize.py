@@ -39,14 +39,33 @@ QUANT_FORMATS = ("qdq", "qoperator")
 ACTIVATION_TYPES = ("s8", "u8")
 
 
-def copy_metadata(src: onnx.ModelProto, dst_path: str | Path, **updates: str) -> None:
-    model = onnx.load(str(dst_path))
-    props = {p.key: p.value for p in src.metadata_props}
-    props.update(updates)
+def save_with_metadata(model: onnx.ModelProto, props: dict[str, str], path: str | Path) -> None:
+    """Write ``model`` to ``path`` with exactly ``props`` as its metadata, written beside it and renamed: the file
+    is never left half written (every writer of a file's metadata in ``export`` goes through here)."""
+    import os
+
     del model.metadata_props[:]
     for k, v in props.items():
         model.metadata_props.add(key=k, value=v)
-    onnx.save(model, str(dst_path))
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        onnx.save(model, str(tmp))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def update_metadata(path: str | Path, entries: dict[str, str]) -> None:
+    """Add (or replace) metadata entries of an ONNX file in place."""
+    model = onnx.load(str(path))
+    save_with_metadata(model, {**{p.key: p.value for p in model.metadata_props}, **entries}, path)
+
+
+def copy_metadata(src: onnx.ModelProto, dst_path: str | Path, **updates: str) -> None:
+    """The variant at ``dst_path`` gets ``src``'s metadata, with ``updates``."""
+    save_with_metadata(onnx.load(str(dst_path)), {**{p.key: p.value for p in src.metadata_props}, **updates},
+                       dst_path)
 
 
 def quantize_int8(fp32_path: str | Path, out_path: str | Path, *, weight_type: str = "s8", per_channel: bool = False,
