@@ -20,21 +20,22 @@ class ProgressLine:
     """``update(done, text)`` after each item; ``close()`` at the end. ``total=None`` for open-ended runs."""
 
     def __init__(self, total: int | None, label: str, unit: str = "items", enabled: bool = True, stream=None,
-                 width: int = 24, every_s: float | None = None):
+                 width: int = 24, every_s: float | None = None, window_s: float = RATE_WINDOW_S):
         self.total = total if total else None
         self.label, self.unit, self.enabled, self.width = label, unit, enabled, width
+        self.window_s = window_s  # the rate's window
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.every_s = every_s if every_s is not None else (EVERY_S_TTY if self.tty else EVERY_S_PIPE)
         self.start = time.perf_counter()
         self._last_draw = self.start
-        self._times: deque = deque()  # (time, done) of the last second
+        self._times: deque = deque()  # (time, done) of the last window_s seconds
         self.text = ""
         self.done = 0
         self.drawn = False
 
     def rate(self) -> float | None:
-        """Items per second over the last second (None before two updates)."""
+        """Items per second over the last ``window_s`` seconds (None before two updates)."""
         if len(self._times) < 2:
             return None
         (t0, d0), (t1, d1) = self._times[0], self._times[-1]
@@ -46,7 +47,7 @@ class ProgressLine:
         if text is not None:
             self.text = text
         self._times.append((now, done))
-        while len(self._times) > 2 and now - self._times[0][0] > RATE_WINDOW_S:
+        while len(self._times) > 2 and now - self._times[0][0] > self.window_s:
             self._times.popleft()
         finished = self.total is not None and done >= self.total
         if self.enabled and (force or finished or now - self._last_draw >= self.every_s):

@@ -13,12 +13,10 @@ first one finishes there is no ETA).
 """
 from __future__ import annotations
 
-import sys
 import time
-from collections import deque
 from dataclasses import dataclass
 
-from runtime.progress import EVERY_S_PIPE, EVERY_S_TTY
+from runtime.progress import ProgressLine
 
 RATE_WINDOW_S = 10.0
 
@@ -38,25 +36,20 @@ class Counts:
     running: int = 0
 
 
-class BatchProgress:
-    """``update(counts, frames, remaining_bytes)`` as often as wanted; it draws at most every 0.25 s / 10 s."""
+class BatchProgress(ProgressLine):
+    """``update(counts, frames, remaining_bytes, live_frames)`` as often as wanted; the drawing (at most every
+    0.25 s in place on a terminal, a full line every 10 s into a file) and ``close`` are ProgressLine's."""
 
     def __init__(self, enabled: bool = True, stream=None):
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = enabled
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.every_s = EVERY_S_TTY if self.tty else EVERY_S_PIPE
-        self.start = time.perf_counter()
-        self._last_draw = self.start
-        self._frames: deque = deque()  # (time, frames written so far)
+        super().__init__(None, "hoe-batch", unit="frames", enabled=enabled, stream=stream, window_s=RATE_WINDOW_S)
         self.frames_per_byte: float | None = None
-        self.drawn = False
+        self._view = (Counts(), 0, 0)  # the counts, the bytes still to do and the live frames of the last update
 
     def fps(self) -> float | None:
-        if len(self._frames) < 2:
+        """Frames a second over the window, once the window spans a second."""
+        if len(self._times) < 2 or self._times[-1][0] - self._times[0][0] < 1.0:
             return None
-        (t0, f0), (t1, f1) = self._frames[0], self._frames[-1]
-        return (f1 - f0) / (t1 - t0) if t1 - t0 >= 1.0 else None
+        return self.rate()
 
     def eta(self, remaining_bytes: int, live_frames: int) -> float | None:
         rate = self.fps()
@@ -64,29 +57,17 @@ class BatchProgress:
             return None
         return max(0.0, remaining_bytes * self.frames_per_byte - live_frames) / rate
 
-    def line(self, c: Counts, remaining_bytes: int, live_frames: int) -> str:
+    def line(self, now: float | None = None) -> str:
+        c, remaining_bytes, live_frames = self._view
         rate = self.fps()
         fps = f"{rate:.1f} FPS over all workers" if rate is not None else "- FPS"
-        elapsed = time.perf_counter() - self.start
+        elapsed = (time.perf_counter() if now is None else now) - self.start
         return (f"hoe-batch: {c.done}/{c.todo} done, {c.running} running, {c.failed} failed | {fps} | "
                 f"{duration(elapsed)} elapsed, ETA {duration(self.eta(remaining_bytes, live_frames))}")
 
     def update(self, c: Counts, frames: int, remaining_bytes: int, live_frames: int, force: bool = False) -> None:
-        now = time.perf_counter()
-        self._frames.append((now, frames))
-        while len(self._frames) > 2 and now - self._frames[0][0] > RATE_WINDOW_S:
-            self._frames.popleft()
-        if self.enabled and (force or now - self._last_draw >= self.every_s):
-            self._last_draw = now
-            text = self.line(c, remaining_bytes, live_frames)
-            self.stream.write(("\r" + text + "   ") if self.tty else (text + "\n"))
-            self.stream.flush()
-            self.drawn = True
-
-    def close(self) -> None:
-        if self.enabled and self.drawn and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        self._view = (c, remaining_bytes, live_frames)
+        super().update(frames, force=force)
 
 
 def table(rows: list[dict], wall_s: float, width: int = 48) -> str:
