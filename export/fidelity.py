@@ -20,7 +20,7 @@ the smallest perturbation moves it by one bin (5 deg, a third of the tiny model'
 bf16 run of the unchanged fp32 file keeps the exact bin on only about 70 % of the crops while its MAE moves by
 0.1-0.2 deg (measured: bench/README.md, section Fidelity). A move of two bins or more is what the rule counts.
 
-``record_verdict`` writes a verdict into the file's ``fidelity`` metadata (runtime/contract.py), where
+``record_verdict`` writes a verdict into the file's ``fidelity`` metadata (runtime/contract/model_file.py), where
 ``--device auto`` reads it: a reduced-precision file is chosen on an engine only after it passed there.
 """
 from __future__ import annotations

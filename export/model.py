@@ -15,7 +15,7 @@ with three branches reads its last feature map:
 Module and parameter names reproduce the official state dict key for key (181 entries; docs/model.md,
 section State dict), so the released ``parthoe_s.pth`` loads with ``load_state_dict(strict=True)`` (see
 export/checkpoint.py). The forward returns ``(heatmaps, orientation_probs, confidence)`` in the official
-order. The crop size, bin count and joint count are the ONNX contract's (runtime/contract.py); the layer by
+order. The crop size, bin count and joint count are the ONNX contract's (runtime/contract/model_file.py); the layer by
 layer description with the reasons for each detail is docs/model.md.
 """
 from __future__ import annotations

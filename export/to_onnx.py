@@ -8,7 +8,7 @@
     python -m export.to_onnx --check-only --output parthoe_s.onnx --check-video V --detector D   # judge again
     python -m export.to_onnx --random-init --output untrained.onnx          # tests and benchmarks only
 
-The graph is the ONNX contract of runtime/contract.py (names, shapes and metadata; in words:
+The graph is the ONNX contract of runtime/contract/model_file.py (names, shapes and metadata; in words:
 docs/onnx_contract.md): ``images`` float32 [N,3,256,192] (dynamic N) in, ``orientation`` [N,72] (softmax)
 and ``confidence`` [N,1] out; with ``--keypoints`` also ``heatmaps`` [N,23,64,48]. Without ``--keypoints``
 the heatmap branch is not in the graph at all (a fifth of the compute). After export the file is run with

@@ -153,9 +153,8 @@ def test_runtime_imports_without_export_bench_or_torch():
     assert int(proc.stdout.strip()) >= 20
 
 
-HALL = {"__init__", "cli", "pipeline", "stream", "types", "errors", "geometry", "timing", "progress", "metrics",
-        "contract"}
-WINGS = {"detect", "track", "hoe", "heading", "robot", "ros", "io", "engine", "batch"}
+HALL = {"__init__", "cli", "pipeline", "stream", "types", "errors", "geometry", "timing", "progress", "metrics"}
+WINGS = {"contract", "detect", "track", "hoe", "heading", "robot", "ros", "io", "engine", "batch"}
 
 
 def wing_violations(g: dict[str, set[str]]) -> list[str]:
@@ -204,7 +203,7 @@ def test_the_wing_rule_catches_a_private_import(tmp_path):
 
 
 def test_the_hall_base_imports_no_wing():
-    """types, errors, geometry, timing, progress, contract: the words every stage speaks, below every wing."""
+    """types, errors, geometry, timing, progress: the words every stage speaks, below every wing."""
     composers = {"runtime", "runtime.cli", "runtime.pipeline", "runtime.stream", "runtime.metrics"}
     g = graph()
     bad = sorted(f"{m} -> {d}" for m, deps in g.items() for d in deps

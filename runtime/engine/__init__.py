@@ -3,7 +3,7 @@
 session.py is the one place a session is made (``make_session(path, device)``: onnxruntime CPU/CUDA, OpenVINO
 in openvino.py, ``auto`` in auto.py); auto.py chooses the fastest faithful (file, engine) pair for this CPU;
 isa.py names the CPU's instruction-set class. The engine knows files only through the file contract
-(runtime/contract.py, in the hall's base): auto.py reads a variant's fidelity verdicts there. Details:
+(the contract wing, runtime/contract/, below this one): auto.py reads a variant's fidelity verdicts there. Details:
 docs/cpu_paths.md, docs/runtime.md.
 
 Exports to the other wings: the engine seam (``Session``, ``make_session``, ``DEVICES``: the detectors and the

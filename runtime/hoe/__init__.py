@@ -1,6 +1,6 @@
 """The hoe wing: tracks -> crops -> Part-HOE estimates (the heading filter that follows is the heading wing).
 
-The file's contract (names, sizes, metadata) is runtime/contract.py and the engines the engine wing
+The file's contract (names, sizes, metadata) is the contract wing (runtime/contract/) and the engines the engine wing
 (runtime/engine/), both below this wing; crop.py cuts and normalises the person crops; estimator.py runs the
 model on an engine session and decodes its outputs; schedule.py decides which persons get HOE on a frame.
 Details: docs/onnx_contract.md, docs/preprocessing_and_angles.md, docs/runtime.md.

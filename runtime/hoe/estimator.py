@@ -1,7 +1,7 @@
 """The HOE stage: crop persons out of a frame, run a Part-HOE model on the batch, decode each row.
 
 The estimator owns its input: ``estimate_boxes(image, boxes)`` crops every box at the model's own input size
-and normalisation (both read from the file's metadata, runtime/contract.py), runs ONE model call for the
+and normalisation (both read from the file's metadata, runtime/contract/model_file.py), runs ONE model call for the
 whole batch and decodes it. The file contract (names, shapes, metadata) is docs/onnx_contract.md; the crop
 is docs/preprocessing_and_angles.md.
 
