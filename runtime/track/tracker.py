@@ -66,6 +66,7 @@ import numpy as np
 from runtime.errors import HoeError
 from runtime.geometry import box_area, box_intersection_batch, box_iou_batch
 from runtime.track.box_filter import BoxKalmanBank
+from runtime.track.camera_motion import CameraShift, estimate_shift
 from runtime.track.cost import (
     FULL,
     INFEASIBLE,
@@ -132,6 +133,12 @@ class TrackerConfig:
     max_shrink: float = 0.2  # a full-box match may bring the track's height down to h_pred / (1 + max_shrink) a
     #   frame, no lower: a shorter box is a part (head and shoulders, legs) whose part test failed on width
     #   (issue 26, fifth round; docs/tracking.md, stage 6); 0 = off
+    camera_motion: bool = True  # step 1: read the camera's shift from the boxes and move every track by it (issue 35,
+    #   third round; docs/tracking.md, camera motion); a fixed camera gives no shift; False = off
+    camera_tol: float = 0.07  # camera motion: a track agrees with a shift when a detection lies within this many of
+    #   its heights of its shifted prediction
+    camera_share: float = 0.5  # camera motion: the share of reference tracks that must agree while the camera moves
+    camera_start_share: float = 0.75  # ... and to start a motion (a chance agreement in a crowd comes alone)
     frame_rate: float = 10.0  # frames per second of the stream: max_misses, coast_misses, recover_max_misses are
     #   counted at 10 fps (the rate they were measured at) and scaled by frame_rate / 10, so they mean the same time
 
@@ -140,7 +147,7 @@ class TrackerConfig:
             raise HoeError(f"need 0 <= low_thr <= high_thr, got {self.low_thr}, {self.high_thr}")
         for name in ("match_iou", "low_match_iou", "tentative_iou", "part_iou", "part_weight",
                      "recover_contain", "birth_margin", "part_crowd_ioa",
-                     "lost_cost", "unmatched_cost"):
+                     "lost_cost", "unmatched_cost", "camera_tol", "camera_share", "camera_start_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise HoeError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 < self.part_max < 1.0:
@@ -209,6 +216,8 @@ class Tracker:
         self.removed_ids: list[int] = []
         self.last_matches: list[tuple[int | None, int, str, int]] = []  # diagnostics: (id, detection, stage,
         #   hypothesis) of every match of the last update; stage one of STAGES, id None for a tentative track
+        self.last_camera_shift = CameraShift(np.zeros(2), 0, 0)  # diagnostics: the last update's camera shift
+        self._camera_moving = False  # a camera shift was taken at the last detector frame
 
     # ------------------------------------------------------------------------------------------ frames
 
@@ -223,6 +232,8 @@ class Tracker:
         with np.errstate(invalid="ignore"):  # degenerate or non-finite boxes are ignored
             valid = np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
         high = list(np.flatnonzero(valid & (scores >= c.high_thr)))
+        if c.camera_motion:
+            pred = self._compensate(pred, boxes[high])
         low = list(np.flatnonzero(valid & (scores >= c.low_thr) & (scores < c.high_thr)))
         pool = [i for i, t in enumerate(self._tracks) if t.has_id]
         matches: list[tuple[int, int, int]] = []  # (track, detection, hypothesis)
@@ -322,6 +333,26 @@ class Tracker:
             t.age += 1
         self._kf.predict()
         return self._kf.boxes().astype(np.float64).reshape(-1, 4)
+
+    def _compensate(self, pred: np.ndarray, high_boxes: np.ndarray) -> np.ndarray:
+        """Step 1, camera motion: the shift the reference tracks (confirmed, matched on the frame before) share
+        onto this frame's high detections (``runtime.track.camera_motion``), added to every track's state,
+        last matched box and prediction. Returns the predictions."""
+        c = self.config
+        ref = [i for i, t in enumerate(self._tracks)
+               if t.state is TrackState.CONFIRMED and t.misses == 0 and t.hits >= 2]
+        est = estimate_shift(pred[ref], high_boxes, self._camera_moving, c.camera_tol, c.camera_share,
+                             c.camera_start_share)
+        self.last_camera_shift, self._camera_moving = est, est.taken
+        if not est.taken:
+            return pred
+        dx, dy = est.shift
+        self._kf.x[:, 0] += dx
+        self._kf.x[:, 1] += dy
+        step = np.array([dx, dy, dx, dy])
+        for t in self._tracks:
+            t.full_box = t.full_box + step
+        return pred + step
 
     def _bound_coast(self, i: int, t: _Record) -> None:
         """Keep the centre after the coming step within ``max_coast`` heights of the last matched full box:
