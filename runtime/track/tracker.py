@@ -20,7 +20,9 @@ Each ``update(dets)`` (a detector frame), with ``runtime.track.cost`` supplying 
    lost track's height velocity is zeroed first, as ByteTrack does, its centre velocity too once it has
    coasted ``coast_misses`` frames, and its centre is kept within ``max_coast`` heights of its last matched
    box); split the valid detections into high (score >=
-   ``high_thr``) and low (``low_thr`` <= score < ``high_thr``);
+   ``high_thr``) and low (``low_thr`` <= score < ``high_thr``); with ``camera_motion``, the shift the camera made
+   since the frame before, as the tracks matched then agree on it against the high detections
+   (``runtime.track.camera_motion``), is added to every track's state, prediction and last matched box;
 2. high detections against the confirmed and lost tracks: Hungarian on 1 - score * sim (ByteTrack's
    score fusion) with ``sim`` the part-aware similarity of the predicted full-body box and the detection
    (an upper-body, legs or edge-cut box matches the matching part of the prediction), gated at
