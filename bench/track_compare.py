@@ -1,13 +1,15 @@
 """Tracker comparison on the scene sets: same detections, same scorer, same frame rate, every tracker.
 
-    python -m bench.track_compare [N] [--first-seed S] [--sets blobs ground crowd10 crowd15 crowd30] [--trackers ...]
+    python -m bench.track_compare [N] [--first-seed S] [--sets blobs ground crowd10 ... moving30] [--trackers ...]
     python -m bench.track_compare 5 ablations                  # each change of issue 15 alone, and without
     python -m bench.track_eval --synthetic 20 --compare         # the same table with N = 20
 
 Scene sets: ``blobs`` (bench.worlds.blobs: background-subtraction walkers, 10 fps), ``ground``
 (bench.worlds.ground: perspective ground plane, occluders, false detections, 10 fps) and ``crowdF``
 (bench.worlds.crowd: a social-force crowd, people swerving, stopping and crossing, through the project's
-camera model, at F = 10, 15 or 30 fps; ``bench.track_real`` runs the same on a real trajectory file). Each
+camera model, at F = 10, 15 or 30 fps; ``bench.track_real`` runs the same on a real trajectory file) and
+``movingF`` (the same crowd seen from a camera on a robot that turns, drives forward and bounces in pitch,
+``bench.worlds.crowd.moving_camera_path``, at F = 10 or 30 fps). Each
 tracker runs fresh on each seeded scene, updated on every frame, and is told the set's frame rate (ours:
 ``frame_rate``; boxmot's ByteTrack and BoT-SORT: ``frame_rate``). ``bench.tracking.score`` scores the reports:
 box-level motmetrics (IDF1, ID switches, false positives, missed, MOTA), HOTA (``bench.tracking.hota``) and
@@ -28,13 +30,16 @@ from bench.tracking.hota import hota, scene_sequences
 from bench.tracking.peers import BEFORE, make_tracker
 from bench.tracking.score import box_scores, pooled_tied_scores
 from bench.worlds.blobs import blob_scene
-from bench.worlds.crowd import crowd_scene
+from bench.worlds.crowd import crowd_scene, moving_camera_path
 from bench.worlds.ground import ground_scene
 from runtime.errors import CommandParser, UsageError, guarded_main
 
 SCENE_SETS = {"blobs": blob_scene, "ground": ground_scene, "crowd10": partial(crowd_scene, fps=10.0),
-              "crowd15": partial(crowd_scene, fps=15.0), "crowd30": partial(crowd_scene, fps=30.0)}
-SET_FPS = {"blobs": 10.0, "ground": 10.0, "crowd10": 10.0, "crowd15": 15.0, "crowd30": 30.0}
+              "crowd15": partial(crowd_scene, fps=15.0), "crowd30": partial(crowd_scene, fps=30.0),
+              "moving10": partial(crowd_scene, fps=10.0, camera_path=moving_camera_path),
+              "moving30": partial(crowd_scene, fps=30.0, camera_path=moving_camera_path)}
+SET_FPS = {"blobs": 10.0, "ground": 10.0, "crowd10": 10.0, "crowd15": 15.0, "crowd30": 30.0, "moving10": 10.0,
+           "moving30": 30.0}
 
 # each change of issue 15 as a set of settings: (name, settings that turn it on over BEFORE)
 CHANGES = (
@@ -84,8 +89,7 @@ def run_reports(tracker: str, scenes, fps: float, options: dict | None = None) -
 DEFAULT_TRACKERS = ("ours", "bytetrack", *boxmot_peers.PEERS)
 
 
-def compare(seeds, sets=("blobs", "ground", "crowd10", "crowd15", "crowd30"), trackers=DEFAULT_TRACKERS,
-            log=None):
+def compare(seeds, sets=tuple(SCENE_SETS), trackers=DEFAULT_TRACKERS, log=None):
     rows = []
     for s in sets:
         scenes = [SCENE_SETS[s](seed) for seed in seeds]

@@ -1,7 +1,7 @@
 """Trackers on a MOTChallenge-layout folder (real detections), scored by MOTChallenge's rules.
 
     python -m bench.track_mot DIR [--seqs NAME ...] [--trackers ours bytetrack boxmot-ocsort ...]
-                                  [--set KEY=VALUE ...] [--json OUT]
+                                  [--set KEY=VALUE ...] [--camera-motion SEED ...] [--json OUT]
 
 DIR is one sequence folder or a folder of them; each sequence folder holds ``seqinfo.ini`` (``frameRate``,
 ``seqLength``, ``imWidth``, ``imHeight``), ``det/det.txt`` (frame, -1, left, top, width, height, score: the
@@ -9,6 +9,9 @@ boxes every tracker is fed) and ``gt/gt.txt`` (frame, id, left, top, width, heig
 Each tracker runs fresh on each sequence, updated on every frame, told the sequence's frame rate (ours:
 ``TrackerConfig.frame_rate``; sv.ByteTrack and boxmot's ByteTrack and BoT-SORT: their ``frame_rate``) and
 its image size (boxmot's worker). ``--set`` overrides ours' settings (``--set max_misses=20``).
+``--camera-motion SEED ...`` runs each selected sequence once per seed, seen from a synthetic moving camera
+(``bench.tracking.camera_warp``: detections and ground truth moved by the same per-frame pan and zoom; rows
+named ``<sequence>-w<seed>``), instead of as filmed; a sequence's motion depends on the seed and its name only.
 
 Scoring (``mot_preprocess``, the rules of TrackEval's ``mot_challenge_2d_box`` preprocessing, docs/tracking.md,
 Evaluation): per frame the reported boxes are paired one-to-one with every ground-truth box, of any class and
@@ -31,6 +34,7 @@ from scipy.optimize import linear_sum_assignment
 
 from bench.track_compare import run_reports
 from bench.tracking import boxmot_peers
+from bench.tracking.camera_warp import warp_sequences
 from bench.tracking.hota import hota
 from bench.tracking.score import box_scores
 from runtime.errors import CommandParser, HoeError, UsageError, guarded_main
@@ -227,21 +231,34 @@ def _parse_sets(items) -> dict:
     return out
 
 
+def _parse_seeds(items) -> list[int]:
+    if items is None:
+        return []
+    if not all(v.isascii() and v.isdigit() for v in items):
+        raise UsageError(f"--camera-motion takes seeds, integers >= 0, got {' '.join(items)}")
+    return [int(v) for v in items]
+
+
 def main(argv=None) -> int:
     ap = CommandParser(prog="python -m bench.track_mot", description=__doc__.split("\n\n")[0])
     ap.add_argument("dir", help="a MOTChallenge sequence folder, or a folder of them")
     ap.add_argument("--seqs", nargs="+", help="only these sequence folders (names)")
     ap.add_argument("--trackers", nargs="+", default=list(TRACKERS))
     ap.add_argument("--set", nargs="+", dest="sets", metavar="KEY=VALUE", help="settings of ours (TrackerConfig)")
+    ap.add_argument("--camera-motion", nargs="+", metavar="SEED",
+                    help="run each sequence seen from a synthetic moving camera, once per seed (integers >= 0)")
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
     options = _parse_sets(args.sets)
+    seeds = _parse_seeds(args.camera_motion)
     unknown = sorted(set(options) - set(TrackerConfig.field_names()))
     if unknown:
         raise UsageError(f"unknown tracker setting(s) {', '.join(unknown)}; the settings are "
                          f"{', '.join(TrackerConfig.field_names())}")
     TrackerConfig(**options)  # a bad value: one line (exit 1) before any work
     sequences = [load_sequence(p) for p in find_sequences(args.dir, args.seqs)]
+    if seeds:
+        sequences = warp_sequences(sequences, seeds)
     rows = evaluate(sequences, args.trackers, options, log=sys.stderr)
     print(markdown(rows))
     if args.json:

@@ -22,6 +22,13 @@ degrees down, looking along the area's x axis from 1 m before its near edge. Wor
 x forward, y left, z up) -> camera body d = R^T (p - position) -> normalised (-d_y / d_x, -d_z / d_x) -> pixel
 (fx xn + cx, fy yn + cy); ``CameraGeometry.rays`` inverts it (checked in tests/bench/test_track_real.py).
 
+Moving camera (``moving_camera_path``, the ``movingF`` sets of ``bench.track_compare``): the same camera on a
+robot that turns, drives and bounces; frame 0 is ``CAMERA``'s pose. The yaw rate w is an AR(1) process,
+w_f = a w_{f-1} + sqrt(1 - a^2) e_f with e_f ~ N(0, 25 deg/s) and a = exp(-1 / (1.5 s fps)) (correlation time
+1.5 s), the yaw the running sum of w / fps clipped to +-25 degrees; the robot drives forward along its yaw at
+0.4 m/s (into the area: up to 12 m in 30 s); the pitch bounces as 8 + 1 sin(2 pi 1.8 Hz t + phi) degrees
+(phi uniform). The people and the detector are those of the fixed camera's scene with the same seed.
+
 People: 1.55-1.95 m tall, 0.26 of their height wide (shoulders and arms), a 7 x 14 grid of sample points on
 the plane facing the camera. A sample is hidden when it is outside the frame or inside the box of a person
 nearer the camera; the visible box is the box of the visible samples (half a sample spacing wider); the
@@ -41,6 +48,7 @@ Ground truth per frame: every person with visible fraction >= 0.25, with their v
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -51,12 +59,36 @@ from runtime.errors import HoeError
 from runtime.robot.camera import CameraGeometry, CameraIntrinsics, CameraMount
 
 IMG_W, IMG_H = 960, 540
+PITCH_DEG = 8.0
 CAMERA = CameraGeometry(CameraIntrinsics(IMG_W, IMG_H, 700.0, 700.0, IMG_W / 2, IMG_H / 2),
-                        CameraMount((0.0, 0.0, 1.2), 0.0, math.radians(8.0), 0.0))
+                        CameraMount((0.0, 0.0, 1.2), 0.0, math.radians(PITCH_DEG), 0.0))
+# the moving camera (module docstring)
+YAW_RATE_STD_DEG, TURN_TAU_S, MAX_YAW_DEG = 25.0, 1.5, 25.0  # turning: AR(1) yaw rate, deg/s and s; yaw limit
+DRIVE_SPEED = 0.4  # m/s forward along the yaw
+BOUNCE_DEG, BOUNCE_HZ = 1.0, 1.8  # pitch bounce amplitude and frequency
 AREA_X, AREA_Y = (1.0, 19.0), (-7.0, 7.0)  # metres ahead of and left of the camera
 GRID_X, GRID_Y = 7, 14
 MIN_VISIBLE = 0.25
 ETH_ROW_S = 0.4  # ETH/UCY: one annotated row per 10 video frames at 25 fps
+
+
+def moving_camera_path(frames: int, fps: float, seed: int) -> list[CameraGeometry]:
+    """Per frame, the pose of the moving camera of the module docstring (``CAMERA``'s intrinsics)."""
+    rng = np.random.default_rng(50_000 + seed)
+    a = math.exp(-1.0 / (TURN_TAU_S * fps))
+    limit = math.radians(MAX_YAW_DEG)
+    phase = rng.uniform(0.0, 2.0 * math.pi)
+    rate_std = math.radians(YAW_RATE_STD_DEG)
+    x, y, yaw, rate = 0.0, 0.0, 0.0, 0.0
+    out = []
+    for f in range(frames):
+        if f:
+            rate = a * rate + math.sqrt(1.0 - a * a) * rng.normal(0.0, rate_std)
+            yaw = min(limit, max(-limit, yaw + rate / fps))
+            x, y = x + DRIVE_SPEED / fps * math.cos(yaw), y + DRIVE_SPEED / fps * math.sin(yaw)
+        pitch = math.radians(PITCH_DEG + BOUNCE_DEG * math.sin(2.0 * math.pi * BOUNCE_HZ * f / fps + phase))
+        out.append(CameraGeometry(CAMERA.intrinsics, CameraMount((x, y, CAMERA.mount.height), 0.0, pitch, yaw)))
+    return out
 
 
 def world_to_pixel(points, geometry: CameraGeometry = CAMERA) -> tuple[np.ndarray, np.ndarray]:
@@ -209,9 +241,11 @@ def _visible(now, heights, geometry: CameraGeometry):
 
 
 def crowd_scene(seed: int, fps: float = 10.0, walkers: list[np.ndarray] | None = None,
-                duration_s: float | None = None, geometry: CameraGeometry = CAMERA) -> Scene:
+                duration_s: float | None = None, geometry: CameraGeometry = CAMERA,
+                camera_path: Callable[[int, float, int], Sequence[CameraGeometry]] | None = None) -> Scene:
     """The seeded scene of the module docstring at ``fps`` (``walkers``: another trajectory source; the
-    detector draws depend on ``seed`` and ``fps`` only)."""
+    detector draws depend on ``seed`` and ``fps`` only), seen from ``geometry`` in every frame, or from
+    ``camera_path(frames, fps, seed)[f]`` in frame f (e.g. ``moving_camera_path``)."""
     if walkers is None:
         walkers = crowd_walkers(seed)
         duration_s = duration_s or 30.0
@@ -221,10 +255,13 @@ def crowd_scene(seed: int, fps: float = 10.0, walkers: list[np.ndarray] | None =
     clutter = [person_like_box(rng, rng.uniform(60, IMG_W - 60), rng.uniform(250, IMG_H - 10), rng.uniform(50, 160))
                for _ in range(2)]
     frames, per_frame = _resample(walkers, fps, duration_s)
+    cameras = [geometry] * frames if camera_path is None else camera_path(frames, fps, seed)
+    if len(cameras) < frames:
+        raise HoeError(f"camera_path gave {len(cameras)} camera poses for {frames} frames")
     transients: list[list] = []
     scene = Scene([], [], [], [])
     for f in range(frames):
-        vis = _visible(per_frame[f], heights, geometry)
+        vis = _visible(per_frame[f], heights, cameras[f])
         boxes, scores, owners, gt_ids, gt_boxes = [], [], [], [], []
         for (k, _, _), (frac, vbox) in zip(per_frame[f], vis):
             if frac < MIN_VISIBLE or vbox is None:

@@ -1,9 +1,14 @@
 """The MOTChallenge benchmark (bench.track_mot) on small hand-made MOTChallenge folders written here: its
 preprocessing and scores against motmetrics' own MOTChallenge path (``motmetrics.utils.CLEAR_MOT_M``, which
 drops reports on distractors and keeps class-1 flag-1 ground truth), hand-counted cases, the folder reader
-and the command's one-line errors. No MOT17 data is needed."""
+and the command's one-line errors; the synthetic camera motion (--camera-motion) against hand-warped boxes
+and its stated statistics. No MOT17 data is needed."""
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -11,6 +16,7 @@ import pytest
 
 from bench import track_mot
 from bench.track_mot import find_sequences, load_sequence, main, mot_preprocess, score
+from bench.tracking import camera_warp
 from runtime.errors import HoeError, guarded_main
 from runtime.types import Track
 
@@ -143,3 +149,75 @@ def test_folder_errors_are_one_line(tmp_path, capsys):
     with pytest.raises(HoeError, match="1..seqLength"):
         load_sequence(bad)
     assert guarded_main(main, [str(bad), "--set", "max_misses=-1"]) == 1
+
+
+# --camera-motion: bench.tracking.camera_warp
+
+
+def test_warp_moves_detections_and_truth_by_the_hand_set_similarity(tmp_path):
+    # 640 x 480: the centre is (320, 240); frame 1 unmoved, frame 2 scaled 2x about the centre, then +10, -5
+    gt = [(f, 4, 300, 200, 40, 80, 1, 1, 1.0) for f in (1, 2)]
+    det = [(f, -1, 300, 200, 40, 80, 0.7) for f in (1, 2)]
+    seq = load_sequence(write_seq(tmp_path, length=2, gt=gt, det=det))
+    out = camera_warp.warp_sequence(seq, 7, motion=[(1.0, 0.0, 0.0), (2.0, 10.0, -5.0)])
+    assert out.name == "SEQ-01-w7" and seq.name == "SEQ-01"
+    # x1 = 2 (300 - 320) + 320 + 10 = 290, x2 = 2 (340 - 320) + 330 = 370; y1 = 2 (200 - 240) + 235 = 155, y2 = 315
+    np.testing.assert_allclose(out.detections[1].boxes, [[290, 155, 370, 315]])
+    np.testing.assert_allclose(out.gt_boxes[1], [[290, 155, 370, 315]])
+    np.testing.assert_allclose(out.detections[0].boxes, [[300, 200, 340, 280]])
+    np.testing.assert_allclose(out.detections[1].scores, [0.7])
+    assert list(out.gt_ids[1]) == [4] and list(out.gt_flags[1]) == [1]
+    np.testing.assert_allclose(seq.gt_boxes[1], [[300, 200, 340, 280]])  # the input is left as it was
+
+
+def test_camera_motion_velocities_have_the_stated_statistics():
+    n = 60_000
+    m = camera_warp.camera_motion(n, 30.0, 1920, np.random.default_rng(0))
+    assert tuple(m[0]) == (1.0, 0.0, 0.0)  # frame 0 unwarped
+    v = np.diff(np.column_stack([m[:, 1], m[:, 2], np.log(m[:, 0])]), axis=0)[300:]  # past the 1 s warm-up
+    # about 1000 correlation times: the sample std is within a few per cent of the stated one
+    np.testing.assert_allclose(v.std(axis=0), [4.0, 1.2, 0.1 / 30], rtol=0.08)
+    a = np.exp(-1 / 30)  # lag-1 autocorrelation of an AR(1) with correlation time 1 s at 30 fps
+    lag1 = [np.corrcoef(v[:-1, i], v[1:, i])[0, 1] for i in range(3)]
+    np.testing.assert_allclose(lag1, a, atol=0.01)
+    # 640 px wide at 15 fps: the pan std scales by 640 / 1920 * 30 / 15; the zoom per second stays 0.1
+    m = camera_warp.camera_motion(n, 15.0, 640, np.random.default_rng(1))
+    v = np.diff(np.column_stack([m[:, 1], np.log(m[:, 0])]), axis=0)[150:]
+    np.testing.assert_allclose(v.std(axis=0), [4.0 * 640 / 1920 * 2, 0.1 / 15], rtol=0.08)
+
+
+def test_a_sequences_motion_depends_on_its_seed_and_name_only(tmp_path):
+    det = [(f, -1, 10 + 10 * f, 50, 40, 100, 0.9) for f in range(1, 7)]
+    a = load_sequence(write_seq(tmp_path, "A-01", gt=gt_rows(), det=det))
+    b = load_sequence(write_seq(tmp_path, "B-02", gt=gt_rows(), det=det))
+    alone = camera_warp.warp_sequences([a], [3])
+    both = camera_warp.warp_sequences([b, a], [3, 4])
+    assert [s.name for s in both] == ["B-02-w3", "B-02-w4", "A-01-w3", "A-01-w4"]
+    np.testing.assert_array_equal(alone[0].detections[5].boxes, both[2].detections[5].boxes)
+    assert not np.allclose(both[0].detections[5].boxes, both[2].detections[5].boxes)  # another name
+    assert not np.allclose(both[2].detections[5].boxes, both[3].detections[5].boxes)  # another seed
+    # the same in a fresh interpreter with another string-hash seed (no use of Python's hash())
+    code = ("from bench.tracking.camera_warp import camera_motion, sequence_rng; "
+            "print(*camera_motion(6, 30.0, 640, sequence_rng(3, 'A-01'))[5].tolist())")
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    s, dx, dy = (float(v) for v in out.stdout.split())
+    x1, y1, x2, y2 = a.detections[5].boxes[0]  # frame 6 of A-01, about the centre (320, 240)
+    want = [s * (x1 - 320) + 320 + dx, s * (y1 - 240) + 240 + dy, s * (x2 - 320) + 320 + dx, s * (y2 - 240) + 240 + dy]
+    np.testing.assert_allclose(alone[0].detections[5].boxes[0], want, atol=1e-3)
+
+
+def test_camera_motion_option(tmp_path, capsys):
+    det = [(f, -1, 10 + 10 * f, 50, 40, 100, 0.9) for f in range(1, 7)]
+    write_seq(tmp_path, "A-01", gt=gt_rows(), det=det)
+    write_seq(tmp_path, "B-02", gt=gt_rows(), det=det)
+    out = tmp_path / "rows.json"
+    assert main([str(tmp_path), "--camera-motion", "0", "5", "--trackers", "ours", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["sequence"] for r in rows] == ["A-01-w0", "A-01-w5", "B-02-w0", "B-02-w5", "combined"]
+    assert rows[-1]["gt_boxes"] == 4 * 12
+    capsys.readouterr()
+    for bad in ("x", "1.5"):
+        assert guarded_main(main, [str(tmp_path), "--camera-motion", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: --camera-motion")
