@@ -23,11 +23,12 @@ x forward, y left, z up) -> camera body d = R^T (p - position) -> normalised (-d
 (fx xn + cx, fy yn + cy); ``CameraGeometry.rays`` inverts it (checked in tests/bench/test_track_real.py).
 
 Moving camera (``moving_camera_path``, the ``movingF`` sets of ``bench.track_compare``): the same camera on a
-robot that turns, drives and bounces; frame 0 is ``CAMERA``'s pose. The yaw rate w is an AR(1) process,
-w_f = a w_{f-1} + sqrt(1 - a^2) e_f with e_f ~ N(0, 25 deg/s) and a = exp(-1 / (1.5 s fps)) (correlation time
-1.5 s), the yaw the running sum of w / fps clipped to +-25 degrees; the robot drives forward along its yaw at
-0.4 m/s (into the area: up to 12 m in 30 s); the pitch bounces as 8 + 1 sin(2 pi 1.8 Hz t + phi) degrees
-(phi uniform). The people and the detector are those of the fixed camera's scene with the same seed.
+robot that turns, drives and bounces, starting from ``CAMERA``'s pose with one step a frame (frame 0's
+included). The yaw rate w is an AR(1) process, w_f = a w_{f-1} + sqrt(1 - a^2) e_f (w_{-1} = 0) with e_f ~
+N(0, 25 deg/s) and a = exp(-1 / (1.5 s fps)) (correlation time 1.5 s), the yaw psi_f = clip(psi_{f-1} + w_f /
+fps, +-25 degrees); the robot drives along its yaw at 0.4 m/s, (x, y) += 0.4 / fps (cos psi_f, sin psi_f) (into
+the area: up to 12 m in 30 s); the pitch bounces as 8 + 1 sin(2 pi 1.8 Hz f / fps + phi) degrees (phi uniform).
+The people and the detector are those of the fixed camera's scene with the same seed.
 
 People: 1.55-1.95 m tall, 0.26 of their height wide (shoulders and arms), a 7 x 14 grid of sample points on
 the plane facing the camera. A sample is hidden when it is outside the frame or inside the box of a person
@@ -74,7 +75,7 @@ ETH_ROW_S = 0.4  # ETH/UCY: one annotated row per 10 video frames at 25 fps
 
 def moving_camera_path(frames: int, fps: float, seed: int) -> list[CameraGeometry]:
     """Per frame, the pose of the moving camera of the module docstring (``CAMERA``'s intrinsics)."""
-    rng = np.random.default_rng(50_000 + seed)
+    rng = np.random.default_rng((7, seed))
     a = math.exp(-1.0 / (TURN_TAU_S * fps))
     limit = math.radians(MAX_YAW_DEG)
     phase = rng.uniform(0.0, 2.0 * math.pi)
@@ -82,10 +83,9 @@ def moving_camera_path(frames: int, fps: float, seed: int) -> list[CameraGeometr
     x, y, yaw, rate = 0.0, 0.0, 0.0, 0.0
     out = []
     for f in range(frames):
-        if f:
-            rate = a * rate + math.sqrt(1.0 - a * a) * rng.normal(0.0, rate_std)
-            yaw = min(limit, max(-limit, yaw + rate / fps))
-            x, y = x + DRIVE_SPEED / fps * math.cos(yaw), y + DRIVE_SPEED / fps * math.sin(yaw)
+        rate = a * rate + math.sqrt(1.0 - a * a) * rng.normal(0.0, rate_std)
+        yaw = min(limit, max(-limit, yaw + rate / fps))
+        x, y = x + DRIVE_SPEED / fps * math.cos(yaw), y + DRIVE_SPEED / fps * math.sin(yaw)
         pitch = math.radians(PITCH_DEG + BOUNCE_DEG * math.sin(2.0 * math.pi * BOUNCE_HZ * f / fps + phase))
         out.append(CameraGeometry(CAMERA.intrinsics, CameraMount((x, y, CAMERA.mount.height), 0.0, pitch, yaw)))
     return out

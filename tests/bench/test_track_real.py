@@ -147,14 +147,14 @@ def test_moving_camera_path_turns_drives_and_bounces_as_stated():
     fps = 10.0
     path = moving_camera_path(600, fps, 3)
     m = [c.mount for c in path]
-    assert (m[0].position, m[0].yaw) == (CAMERA.mount.position, 0.0)
-    yaw = np.array([c.yaw for c in m])
-    pos = np.array([c.position for c in m])
+    yaw = np.array([0.0] + [c.yaw for c in m])  # from CAMERA's pose, one step a frame
+    pos = np.array([CAMERA.mount.position] + [c.position for c in m])
     pitch = np.degrees([c.pitch for c in m])
     assert np.abs(yaw).max() <= math.radians(25.0) + 1e-12 and np.ptp(yaw) > math.radians(20.0)
     step = np.diff(pos[:, :2], axis=0)
     np.testing.assert_allclose(np.linalg.norm(step, axis=1), 0.4 / fps)  # 0.4 m/s
     np.testing.assert_allclose(np.arctan2(step[:, 1], step[:, 0]), yaw[1:], atol=1e-9)  # along the yaw
+    assert np.abs(np.diff(yaw)).max() < math.radians(25.0) * 4 / fps  # a turn rate of 4 std at most
     assert (pos[:, 2] == 1.2).all() and 6.9 < pitch.min() < 7.05 and 8.95 < pitch.max() < 9.1
     spectrum = np.abs(np.fft.rfft(pitch - pitch.mean()))
     assert np.fft.rfftfreq(len(pitch), 1 / fps)[spectrum.argmax()] == pytest.approx(1.8, abs=1 / 60)
