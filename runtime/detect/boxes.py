@@ -53,7 +53,7 @@ class ExternalBoxes:
     def _lines(self):
         """(line number, text) of each line, each read with a bounded size."""
         try:
-            with open(self.path, encoding="utf-8") as f:
+            with open(self.path, encoding="utf-8", newline="\n") as f:  # only \n ends a line, as editors count
                 lineno = 0
                 while True:
                     line = f.readline(MAX_LINE_BYTES + 1)

@@ -74,3 +74,14 @@ def test_missing_and_undecodable_file(tmp_path):
     p.write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(HoeError, match="bin.jsonl"):
         ExternalBoxes(p)
+
+
+def test_line_numbers_count_newlines_only(tmp_path):
+    # Windows line ends read as usual; a lone carriage return inside a line does not start a new line (editors,
+    # sed and wc -l count only \n), so the error names line 2 of this three-line file, not line 3
+    p = tmp_path / "crlf.jsonl"
+    p.write_bytes(b'{"frame": 0, "boxes": [[0, 0, 10, 10]]}\r\n{"frame": 1, "boxes": []}\r\n')
+    assert ExternalBoxes(p).frames == [0, 1]
+    p.write_bytes(b'{"frame": 0, "boxes": []}\n\r[1]\n{"frame": 2, "boxes": []}\n')
+    with pytest.raises(HoeError, match=r"crlf\.jsonl:2: expected an object"):
+        ExternalBoxes(p)
