@@ -268,7 +268,9 @@ def test_a_worker_killed_mid_file_is_retried_on_the_other_node(cluster, hoe_mode
 
 
 def test_sigterm_cancels_cleans_up_and_exits_130(cluster, hoe_model_tiny, yolox_stub_model, tmp_path):
-    video(tmp_path / "rec" / "long.mp4", LONG_FRAMES)
+    # 4x the long recording: the signal comes after 2 frames, and a recording that ends within the driver's next look
+    # (POLL_S) is rightly kept as done; on a loaded 2-core machine 120 frames could end there (the test then failed)
+    video(tmp_path / "rec" / "long.mp4", 4 * LONG_FRAMES)
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "runtime.batch.cli", str(tmp_path / "rec"), "--output-dir",
                              str(out), "--model", str(hoe_model_tiny), "--detector", str(yolox_stub_model),
