@@ -39,8 +39,8 @@ MAX_REFERENCE = 64  # at most this many reference tracks, the tallest (the work 
 @dataclass(frozen=True)
 class CameraShift:
     """One frame's estimate: ``shift`` (dx, dy) in pixels, zeros when none was taken; ``support`` the
-    reference tracks that agree with the winning candidate (with 0 when no shift was taken); ``reference`` the
-    tracks it was read from."""
+    reference tracks that agree with what was taken (the zero shift's support when it explains the frame, 0 when
+    a shift was found but refused); ``reference`` the tracks it was read from."""
 
     shift: np.ndarray
     support: int
